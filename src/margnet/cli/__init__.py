@@ -1,0 +1,118 @@
+"""The ``margnet`` command line: one sub-command per pipeline stage.
+
+Sub-commands live in their own modules (``margnet.cli.<module>``) and are imported
+only when used, so ``margnet --help`` stays fast (no torch / numba import).
+User errors (:class:`~margnet.errors.MargnetError`) print one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+
+import click
+
+from .. import __version__
+from ..errors import MargnetError
+
+# name -> (module, attribute, one-line help shown by `margnet --help`)
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "simulate": ("margnet.cli.simulate", "simulate", "Maneuvers -> 6-DOF test bench -> MARG database (HDF5)."),
+    "database": ("margnet.cli.simulate", "database", "Inspect a database: statistics, tracking, figures."),
+    "filters": ("margnet.cli.filters", "filters", "Orientation filters (EKF, GRD, VQF): run, tune, BROAD table."),
+    "dataset": ("margnet.cli.dataset", "dataset", "Build the NN dataset: downsample, filters, features, splits."),
+    "channels": ("margnet.cli.dataset", "channels", "Parse a channel spec (AccGyrMagGRDeIMUf) into columns."),
+    "train": ("margnet.cli.train", "train", "Train a CFNN1 / CFNN2 / FTDNN network (LM or fast trainer)."),
+    "predict": ("margnet.cli.train", "predict", "Run a trained model on a dataset and report r."),
+    "info": ("margnet.cli.train", "info", "Describe a model file."),
+    "experiment": ("margnet.cli.experiment", "experiment", "Run one of the paper's experiments (tables, figures)."),
+    "reproduce": ("margnet.cli.experiment", "reproduce", "Database -> dataset -> all experiments -> report."),
+    "rough": ("margnet.cli.real", "rough", "Rough pose estimation of a real log (paper 2.2)."),
+    "validate": ("margnet.cli.real", "validate", "Validate models on real recordings with ground truth."),
+    "estimate": ("margnet.cli.real", "estimate", "Estimate acceleration / velocity / position on a log."),
+    "export": ("margnet.cli.export", "export", "Export a model (and the onboard chain) to C99 / ONNX."),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose sub-commands are imported on first use."""
+
+    def _available(self) -> list[str]:
+        names = []
+        for name, (mod, _attr, _help) in COMMANDS.items():
+            try:
+                if importlib.util.find_spec(mod) is not None:
+                    names.append(name)
+            except ModuleNotFoundError:
+                pass
+        return names
+
+    def list_commands(self, ctx):
+        return sorted(set(super().list_commands(ctx)) | set(self._available()))
+
+    def get_command(self, ctx, cmd_name):
+        cmd = super().get_command(ctx, cmd_name)
+        if cmd is not None or cmd_name not in COMMANDS:
+            return cmd
+        mod, attr, _help = COMMANDS[cmd_name]
+        if cmd_name not in self._available():
+            return None
+        return getattr(importlib.import_module(mod), attr)
+
+    def format_commands(self, ctx, formatter):
+        rows = []
+        for name in self.list_commands(ctx):
+            if name in COMMANDS:
+                rows.append((name, COMMANDS[name][2]))
+            else:
+                cmd = super().get_command(ctx, name)
+                rows.append((name, cmd.get_short_help_str(80) if cmd else ""))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="margnet")
+def cli():
+    """margnet: MARG-only pose estimation with shallow cascade-forward networks.
+
+    Pipeline: simulate -> dataset -> train -> experiment / reproduce; real logs:
+    rough, validate, estimate; onboard: export. Every command has --help.
+    """
+
+
+@cli.command("version")
+def version_cmd():
+    """Print the code version recorded in outputs."""
+    from ..provenance import code_version
+
+    click.echo(code_version())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI, turning user errors into one-line messages."""
+    try:
+        cli.main(args=argv, prog_name="margnet", standalone_mode=False)
+    except MargnetError as e:
+        click.echo(f"error: {e}", err=True)
+        return 2
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 130
+    except click.ClickException as e:
+        e.show()
+        return e.exit_code
+    except click.exceptions.Exit as e:
+        return e.exit_code
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return 130
+    except BrokenPipeError:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Readers and writers: databases, datasets, BROAD, Betaflight blackbox, generic logs."""

@@ -1,0 +1,64 @@
+"""HDF5 helpers: deterministic (byte-identical for the same content) and atomic files."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..errors import DataError
+from ..provenance import atomic_path
+
+
+@contextlib.contextmanager
+def h5_create(path: str | Path) -> Iterator[h5py.File]:
+    """Open a new HDF5 file under a temporary name; renamed onto ``path`` on success."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
+        yield f
+
+
+def put(group: h5py.Group, name: str, data, unit: str | None = None, **attrs) -> h5py.Dataset:
+    """Create a dataset without timestamps (so equal content gives equal bytes)."""
+    ds = group.create_dataset(name, data=np.asarray(data), track_times=False)
+    if unit is not None:
+        ds.attrs["unit"] = unit
+    for k, v in attrs.items():
+        ds.attrs[k] = v
+    return ds
+
+
+def put_json_attr(obj: h5py.HLObject, name: str, value) -> None:
+    """Store ``value`` as a canonical JSON string attribute."""
+    obj.attrs[name] = json.dumps(value, sort_keys=True, default=str)
+
+
+def get_json_attr(obj: h5py.HLObject, name: str, default=None):
+    """Read a JSON attribute written by :func:`put_json_attr`."""
+    if name not in obj.attrs:
+        return default
+    v = obj.attrs[name]
+    if isinstance(v, bytes):
+        v = v.decode()
+    return json.loads(v)
+
+
+def h5_open(path: str | Path, kind: str = "HDF5 file") -> h5py.File:
+    """Open an HDF5 file for reading, turning OS/format errors into one-line DataErrors."""
+    p = Path(path)
+    if not p.exists():
+        raise DataError(f"{kind} not found", p)
+    try:
+        return h5py.File(p, "r")
+    except OSError as e:
+        raise DataError(f"not a readable HDF5 file ({str(e).split(';')[0]})", p) from None
+
+
+def require(group: h5py.Group, name: str, path: str | Path) -> h5py.Dataset:
+    """Return ``group[name]`` or raise a DataError naming the missing dataset."""
+    if name not in group:
+        raise DataError(f"missing dataset '{group.name.rstrip('/')}/{name}'", path)
+    return group[name]
