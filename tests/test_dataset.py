@@ -1,0 +1,160 @@
+"""Dataset assembly: splits, per-scenario processing, end-to-end build and reader, CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from margnet.config import from_dict
+from margnet.dataset import (
+    DatasetConfig,
+    SplitConfig,
+    assign_splits,
+    process_scenario,
+)
+from margnet.errors import ConfigError, DataError
+from margnet.features import decimate, imuf
+from margnet.frames import G_WORLD_MPS2, quat_from_euler, quat_rotate_inv
+from margnet.io.database import write_database
+from margnet.records import MargRecord, Scenario, TruthRecord
+
+EARTH_UT = np.array([0.0, 20.0, -43.0])  # world ENU, roughly central Europe
+
+
+def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind: str = "test") -> Scenario:
+    """Closed-form motion: sinusoidal translation, yaw spin and a roll wobble; noisy sensors."""
+    t = np.arange(int(round(seconds * rate))) / rate
+    w = 2 * np.pi * np.array([0.4, 0.3, 0.5])
+    amp = np.array([1.0, 0.8, 0.3])
+    pos = amp * np.sin(w * t[:, None])
+    vel = amp * w * np.cos(w * t[:, None])
+    acc = -amp * w**2 * np.sin(w * t[:, None])
+    spin, wob, fw = 0.5, 0.3, 2 * np.pi * 0.2
+    rpy = np.stack([wob * np.sin(fw * t), np.zeros_like(t), spin * t], axis=1)
+    rpy_dot = np.stack([wob * fw * np.cos(fw * t), np.zeros_like(t), np.full_like(t, spin)], axis=1)
+    q = quat_from_euler(rpy)
+    # body rates of ZYX Euler angles with pitch = 0: p = roll', q = yaw' sin(roll), r = yaw' cos(roll)
+    gyr = np.stack([rpy_dot[:, 0], rpy_dot[:, 2] * np.sin(rpy[:, 0]), rpy_dot[:, 2] * np.cos(rpy[:, 0])], axis=1)
+    sf = quat_rotate_inv(q, acc - G_WORLD_MPS2)
+    mag = quat_rotate_inv(q, np.broadcast_to(EARTH_UT, (len(t), 3)))
+    truth = TruthRecord(t_s=t, pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=q, gyr_rads=gyr, sf_mps2=sf,
+                        mag_uT=mag, joints=np.hstack([pos, rpy]), rate_hz=rate)
+    marg = MargRecord(t_s=t, acc_mps2=sf + 0.05 * rng.normal(size=sf.shape),
+                      gyr_rads=gyr + 0.002 * rng.normal(size=gyr.shape),
+                      mag_uT=mag + 0.3 * rng.normal(size=mag.shape), rate_hz=rate,
+                      baro_m=pos[:, 2] + 0.1 * rng.normal(size=len(t)))
+    return Scenario(name=name, kind=kind, truth=truth, marg=marg, meta={"seed": 1})
+
+
+@pytest.fixture(scope="module")
+def tiny_db(tmp_path_factory):
+    rng = np.random.default_rng(7)
+    lengths = [3.0, 2.0, 2.5, 1.5, 2.0, 3.5]
+    scns = [analytic_scenario(f"{i:03d}_test", s, rng) for i, s in enumerate(lengths)]
+    path = tmp_path_factory.mktemp("db") / "db.h5"
+    write_database(path, scns, config={"test": True}, seed=7, earth_field_uT=EARTH_UT)
+    return path
+
+
+# --- splits ------------------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 5000), min_size=3, max_size=40), st.integers(0, 2**31))
+def test_splits_partition_and_reproducible(lengths, seed):
+    names = [f"{i:03d}" for i in range(len(lengths))]
+    s = assign_splits(names, lengths, seed=seed)
+    all_ = s["train"] + s["validation"] + s["test"]
+    assert sorted(all_) == names  # every scenario exactly once
+    assert all(len(v) >= 1 for v in s.values())
+    assert assign_splits(names, lengths, seed=seed) == s
+    # cuts at the scenario boundary nearest to 70 % / 85 %: off by at most one scenario's share
+    total, big = sum(lengths), max(lengths)
+    n_of = dict(zip(names, lengths, strict=True))
+    if len(lengths) >= 6 and big <= 0.05 * total:
+        for k, f in (("train", 0.70), ("validation", 0.15), ("test", 0.15)):
+            assert abs(sum(n_of[x] for x in s[k]) / total - f) <= big / total + 1e-12
+
+
+def test_splits_paper_scale_within_2_percent():
+    # 250 000 samples at 100 Hz in scenarios of 15-45 s (the database's range), many seeds
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for seed in range(50):
+        lengths = rng.integers(1500, 4500, size=200)
+        lengths = lengths[np.cumsum(lengths) <= 250_000]
+        names = [f"{i:03d}" for i in range(len(lengths))]
+        s = assign_splits(names, lengths, seed=seed)
+        n_of = dict(zip(names, lengths, strict=True))
+        for k, f in (("train", 0.70), ("validation", 0.15), ("test", 0.15)):
+            worst = max(worst, abs(sum(n_of[x] for x in s[k]) / lengths.sum() - f))
+    assert worst < 0.02
+
+
+def test_splits_seed_changes_order_and_errors():
+    names = [f"{i:03d}" for i in range(20)]
+    a = assign_splits(names, [100] * 20, seed=1)
+    b = assign_splits(names, [100] * 20, seed=2)
+    assert a != b
+    assert [len(a[k]) for k in ("train", "validation", "test")] == [14, 3, 3]
+    with pytest.raises(DataError, match="at least 3 scenarios"):
+        assign_splits(["a", "b"], [10, 10])
+    with pytest.raises(ConfigError, match="sum to 1"):
+        from_dict(SplitConfig, {"train": 0.8})
+
+
+# --- one scenario ------------------------------------------------------------------------
+
+
+def test_process_scenario_without_filters(rng):
+    scn = analytic_scenario("000_x", 1.234, rng)
+    cfg = DatasetConfig(filters=[])
+    out = process_scenario(scn, 10, cfg, 1000.0)
+    assert out["t_s"].shape == (123,)
+    np.testing.assert_allclose(out["t_s"], scn.truth.t_s[9::10][:123])  # the last raw sample of each block
+    np.testing.assert_allclose(out["target"], decimate(scn.truth.acc_mps2, 10))
+    np.testing.assert_allclose(out["Acc"], scn.marg.acc_mps2[:1230].reshape(123, 10, 3).mean(axis=1))
+    np.testing.assert_allclose(out["pos_m"], scn.truth.pos_m[9:1230:10])
+    np.testing.assert_allclose(out["IMUf"], imuf(out["Acc"], out["Gyr"], 100.0))
+    assert (out["ANGq"][:, 0] >= 0).all()
+    np.testing.assert_allclose(out["ANGe"][:, 2], np.angle(np.exp(1j * 0.5 * out["t_s"])), atol=1e-9)
+    # the block mean of the true acceleration is the raw right-rectangle sum over the block, so at the
+    # instants it integrates to the true velocity up to the trapezoid end correction dt/2 (a_m - a_0)
+    a_at = scn.truth.acc_mps2[9:1230:10]
+    v = scn.truth.vel_mps[9] + np.cumsum(out["target"][1:], axis=0) * 0.01 - 0.0005 * (a_at[1:] - a_at[0])
+    np.testing.assert_allclose(v, out["vel_mps"][1:], atol=1e-5)
+    assert not any(k.startswith(("EKF", "GRD", "VQF")) for k in out)
+
+
+def test_process_scenario_rejects_bad_data(rng):
+    scn = analytic_scenario("000_bad", 0.5, rng)
+    cfg = DatasetConfig(filters=[])
+    scn.marg.gyr_rads[100, 1] = np.nan
+    with pytest.raises(DataError, match="'000_bad' gyr holds 1 non-finite"):
+        process_scenario(scn, 10, cfg, 1000.0)
+    scn = analytic_scenario("001_gap", 0.5, rng)
+    scn.marg.t_s = scn.marg.t_s.copy()
+    scn.marg.t_s[300:] += 0.05
+    with pytest.raises(DataError, match="'001_gap': sample spacing .* at sample 300"):
+        process_scenario(scn, 10, cfg, 1000.0)
+    scn = analytic_scenario("002_back", 0.5, rng)
+    scn.marg.t_s = scn.marg.t_s.copy()
+    scn.marg.t_s[200] = scn.marg.t_s[198]
+    with pytest.raises(DataError, match="not strictly increasing at sample 200"):
+        process_scenario(scn, 10, cfg, 1000.0)
+    with pytest.raises(DataError, match="too short"):
+        process_scenario(analytic_scenario("003_short", 0.015, rng), 10, cfg, 1000.0)
+    with pytest.raises(DataError, match="does not match 500 Hz"):
+        process_scenario(analytic_scenario("004_rate", 0.5, rng), 10, cfg, 500.0)
+
+
+def test_config_rate_and_decimation():
+    assert DatasetConfig().factor(1000.0) == 10
+    assert DatasetConfig(rate_hz=None, decimation=32).factor(1000.0) == 32
+    assert DatasetConfig(rate_hz=31.25, decimation=32).factor(1000.0) == 32
+    with pytest.raises(ConfigError, match="disagree"):
+        DatasetConfig(rate_hz=100.0, decimation=8).factor(1000.0)
+    with pytest.raises(ConfigError, match="not 1000 Hz divided by an integer"):
+        DatasetConfig(rate_hz=300.0).factor(1000.0)
