@@ -1,0 +1,133 @@
+"""Sweep engine: hashing, cache resume, in-process mode, and a real Dask LocalCluster
+(two worker processes) including a task that kills its worker once and is retried."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from margnet.errors import ConfigError
+from margnet.evaluate import sweep
+from margnet.evaluate.sweep import SweepError, SweepOptions, Task
+
+
+def square(cfg):
+    if "log" in cfg:  # record each real execution, to prove cached tasks do not run again
+        with open(cfg["log"], "a") as f:
+            f.write(f"{cfg['x']}\n")
+    return {"y": cfg["x"] ** 2, "pid": os.getpid(), "threads": os.environ.get("OMP_NUM_THREADS")}
+
+
+def die_once(cfg):
+    marker = Path(cfg["marker"])
+    if not marker.exists():
+        marker.write_text("died")
+        os._exit(13)  # hard worker death: no exception, the process just vanishes
+    return {"survived": True, "pid": os.getpid()}
+
+
+def fail(cfg):
+    if "log" in cfg:
+        with open(cfg["log"], "a") as f:
+            f.write("call\n")
+    raise RuntimeError(f"bad config {cfg['x']}")
+
+
+def not_a_dict(cfg):
+    return [cfg["x"]]
+
+
+def test_task_identity():
+    a = Task(square, {"x": 1, "y": [1, 2]})
+    b = Task("test_eval_sweep:square", {"y": [1, 2], "x": 1})
+    assert a.key == b.key and len(a.key) == 16
+    assert Task(square, {"x": 2}).key != a.key
+    assert Task(fail, {"x": 1}).key != Task(square, {"x": 1}).key
+    assert sweep.fn_path("margnet.evaluate.metrics.pearson_r") == "margnet.evaluate.metrics:pearson_r"
+    with pytest.raises(ConfigError, match="not importable"):
+        Task(lambda c: c, {})
+    with pytest.raises(ConfigError, match="JSON"):
+        Task(square, {"x": object()})
+    with pytest.raises(ConfigError, match="cannot import"):
+        sweep.resolve("margnet.nope:f")
+
+
+def test_in_process_sweep_caches_and_resumes(tmp_path):
+    log = tmp_path / "calls.txt"
+    opts = SweepOptions(no_dask=True, progress=False)
+    tasks = [Task(square, {"x": x, "log": str(log)}, label=f"x={x}") for x in range(4)]
+    out = sweep.run_sweep(tasks[:2], tmp_path / "cache", opts, log=lambda m: None)
+    assert [r["y"] for r in out] == [0, 1]
+    # "interrupted" after two tasks: the re-run computes only the two missing ones
+    out = sweep.run_sweep(tasks + tasks[:1], tmp_path / "cache", opts, log=lambda m: None)
+    assert [r["y"] for r in out] == [0, 1, 4, 9, 0]
+    assert log.read_text().split() == ["0", "1", "2", "3"]
+    doc = json.loads((tmp_path / "cache" / f"{tasks[3].key}.json").read_text())
+    assert doc["format"] == sweep.CACHE_FORMAT and doc["config"]["x"] == 3 and doc["result"]["y"] == 9
+    assert doc["fn"] == "test_eval_sweep:square" and doc["wall_s"] >= 0 and "code_version" in doc
+    # a corrupt cache file is recomputed, fresh=True recomputes everything
+    (tmp_path / "cache" / f"{tasks[0].key}.json").write_text("{truncated")
+    sweep.run_sweep(tasks, tmp_path / "cache", opts, log=lambda m: None)
+    assert log.read_text().split() == ["0", "1", "2", "3", "0"]
+    sweep.run_sweep(tasks, tmp_path / "cache", SweepOptions(no_dask=True, progress=False, fresh=True),
+                    log=lambda m: None)
+    assert len(log.read_text().split()) == 9
+
+
+def test_in_process_failures_reported_after_others_cached(tmp_path):
+    opts = SweepOptions(no_dask=True, progress=False)
+    tasks = [Task(square, {"x": 1}), Task(fail, {"x": 7}, label="bad-one"), Task(not_a_dict, {"x": 2})]
+    with pytest.raises(SweepError, match=r"2 of 3 tasks failed; first: bad-one: RuntimeError: bad config 7"):
+        sweep.run_sweep(tasks, tmp_path, opts, log=lambda m: None)
+    assert (tmp_path / f"{tasks[0].key}.json").exists()
+    assert not (tmp_path / f"{tasks[1].key}.json").exists()
+
+
+def test_dask_local_cluster_retry_and_resume(tmp_path):
+    """Real LocalCluster: results, worker thread env, a worker killed once, cache resume."""
+    messages = []
+    opts = SweepOptions(n_workers=2, retries=2, progress=False, dashboard_address=":0")
+    tasks = [Task(square, {"x": x}) for x in range(5)] + [Task(die_once, {"marker": str(tmp_path / "m")})]
+    out = sweep.run_sweep(tasks, tmp_path / "cache", opts, log=messages.append)
+    assert [r["y"] for r in out[:5]] == [0, 1, 4, 9, 16]
+    assert {r["threads"] for r in out[:5]} == {"1"}
+    assert all(r["pid"] != os.getpid() for r in out)  # ran in worker processes
+    assert out[5]["survived"] and (tmp_path / "m").read_text() == "died"
+    assert any("dashboard" in m for m in messages) and any("2 workers" in m for m in messages)
+    # every task is cached now: the second run needs no cluster at all
+    messages.clear()
+    again = sweep.run_sweep(tasks, tmp_path / "cache", opts, log=messages.append)
+    assert again == out and "6 cached, 0 to run" in messages[0]
+
+
+def test_dask_exception_retried_then_reported(tmp_path):
+    opts = SweepOptions(n_workers=1, retries=1, progress=False, dashboard_address="")
+    with pytest.raises(SweepError, match="1 of 2 tasks failed.*RuntimeError"):
+        sweep.run_sweep([Task(square, {"x": 3}), Task(fail, {"x": 1, "log": str(tmp_path / "calls")})],
+                        tmp_path / "cache", opts, log=lambda m: None)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
+    assert (tmp_path / "calls").read_text().split() == ["call", "call"]  # ran once + 1 retry
+
+
+def always_die(cfg):
+    os._exit(9)
+
+
+def test_dask_worker_that_always_dies_is_reported(tmp_path):
+    opts = SweepOptions(n_workers=1, retries=1, progress=False, dashboard_address="")
+    with pytest.raises(SweepError, match="KilledWorker"):
+        sweep.run_sweep([Task(always_die, {})], tmp_path, opts, log=lambda m: None)
+
+
+def test_existing_scheduler_address(tmp_path):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        msgs = []
+        out = sweep.run_sweep([Task(square, {"x": 6})], tmp_path, SweepOptions(scheduler=cl.scheduler_address,
+                              progress=False), log=msgs.append)
+    assert out[0]["y"] == 36
+    assert cl.scheduler_address in msgs[0]
