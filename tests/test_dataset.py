@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import json
+
+import h5py
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from margnet import channels as ch
+from margnet.cli import main
 from margnet.config import from_dict
 from margnet.dataset import (
+    Dataset,
     DatasetConfig,
     SplitConfig,
     assign_splits,
+    build_dataset,
+    file_sha256,
     process_scenario,
 )
 from margnet.errors import ConfigError, DataError
@@ -158,3 +166,103 @@ def test_config_rate_and_decimation():
         DatasetConfig(rate_hz=100.0, decimation=8).factor(1000.0)
     with pytest.raises(ConfigError, match="not 1000 Hz divided by an integer"):
         DatasetConfig(rate_hz=300.0).factor(1000.0)
+
+
+# --- end to end ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def built(tiny_db, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "ds.h5"
+    summary = build_dataset(tiny_db, out, DatasetConfig(filters=[]), seed=3)
+    return out, summary
+
+
+def test_build_and_read_back(tiny_db, built):
+    out, summary = built
+    ds = Dataset.open(out)
+    assert ds.rate_hz == 100.0 and ds.decimation == 10 and ds.seed == 3
+    assert sorted(ds.split_names("all")) == ds.names == [f"{i:03d}_test" for i in range(6)]
+    assert summary["samples"] == {k: ds.n_samples(k) for k in ("train", "validation", "test")}
+    assert sum(summary["samples"].values()) == 1450  # 14.5 s at 100 Hz
+    assert ds.attrs["source_db_sha256"] == file_sha256(tiny_db)
+    assert ds.attrs["source_db"] == str(tiny_db) and ds.attrs["code_version"]
+    assert ds.config["rate_hz"] == 100.0 and ds.config["filters"] == []
+    assert from_dict(DatasetConfig, ds.config) == DatasetConfig(filters=[])  # the record is a loadable config
+    assert ds.tokens == ["Acc", "Gyr", "Mag", "ANGe", "ANGq", "IMUf"]
+    with h5py.File(out) as f:
+        assert f["scenarios/000_test/Acc"].attrs["unit"] == "m/s2"
+        assert f["scenarios/000_test/IMUf"].attrs["unit"] == "m/s2,rad/s,m/s2,m/s3"
+
+
+def test_arrays_contract(built):
+    ds = Dataset.open(built[0])
+    spec = "AccGyrMagIMUf"
+    for split in ("train", "validation", "test"):
+        X, Y, seg = ds.arrays(spec, split)
+        names = ds.splits[split]
+        assert X.shape == (ds.n_samples(split), ch.dim(spec)) and Y.shape == (X.shape[0], 3)
+        assert np.array_equal(np.unique(seg), np.arange(len(names))) and (np.diff(seg) >= 0).all()
+        for i, name in enumerate(names):  # scenarios in split order, samples in time order
+            sc = ds.scenario(name)
+            np.testing.assert_array_equal(X[seg == i], np.hstack([sc["Acc"], sc["Gyr"], sc["Mag"], sc["IMUf"]]))
+            np.testing.assert_array_equal(Y[seg == i], sc["target"])
+            assert (np.diff(sc["t_s"]) > 0).all()
+    X, _, _ = ds.arrays("AccGyr", "test")
+    Xs, _, _ = ds.arrays("AccGyr-GX", "test")
+    np.testing.assert_array_equal(Xs, X[:, [0, 1, 2, 4, 5]])
+    Xo, _, _ = ds.arrays("GyrAcc", "test")
+    np.testing.assert_array_equal(Xo, X[:, [3, 4, 5, 0, 1, 2]])
+    with pytest.raises(DataError, match="lacks channel 'EKFe'"):
+        ds.arrays("AccEKFe", "train")
+    with pytest.raises(ConfigError, match="unknown split"):
+        ds.arrays("Acc", "training")
+
+
+def test_build_is_byte_identical_and_seeded(tiny_db, built, tmp_path):
+    out, _ = built
+    again = tmp_path / "again.h5"
+    build_dataset(tiny_db, again, DatasetConfig(filters=[]), seed=3)
+    assert again.read_bytes() == out.read_bytes()
+    orders = set()
+    for seed in (4, 5):
+        p = tmp_path / f"s{seed}.h5"
+        build_dataset(tiny_db, p, DatasetConfig(filters=[]), seed=seed)
+        orders.add(tuple(Dataset.open(p).split_names("all")))
+    orders.add(tuple(Dataset.open(out).split_names("all")))
+    assert len(orders) > 1
+
+
+def test_cli_build_info_and_errors(tiny_db, tmp_path, capsys):
+    out, js = tmp_path / "ds50.h5", tmp_path / "s.json"
+    rc = main(["dataset", "build", str(tiny_db), "--out", str(out), "--rate", "50", "--filters", "none",
+               "--antialias", "butter", "--json", str(js), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    summary = json.loads(js.read_text())
+    assert summary["rate_hz"] == 50.0 and summary["decimation"] == 20
+    assert sum(summary["samples"].values()) == Dataset.open(out).n_samples("all") == 725
+    assert Dataset.open(out).config["antialias"] == "butter"
+    capsys.readouterr()
+    assert main(["dataset", "info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "50 Hz (decimation 20" in text and "channels Acc Gyr Mag ANGe ANGq IMUf" in text
+    for args, msg in [
+        (["--rate", "300"], "rate 300 Hz is not 1000 Hz divided by an integer"),
+        (["--rate", "100", "--decimation", "10"], "not both"),
+        (["--filters", "KALMAN"], "filters must be distinct names"),
+    ]:
+        assert main(["dataset", "build", str(tiny_db), "--out", str(tmp_path / "x.h5"), "--quiet", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert msg in err and "\n" not in err
+    assert not (tmp_path / "x.h5").exists()
+    assert main(["dataset", "build", str(tmp_path / "nope.h5"), "--out", str(tmp_path / "x.h5")]) == 2
+    assert "database not found" in capsys.readouterr().err
+
+
+def test_open_rejects_non_datasets(tiny_db, tmp_path):
+    with pytest.raises(DataError, match="not a margnet dataset"):
+        Dataset.open(tiny_db)
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    with pytest.raises(DataError, match="junk.h5: not a readable HDF5 file"):
+        Dataset.open(junk)

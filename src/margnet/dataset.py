@@ -266,10 +266,10 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
     cfg = cfg or DatasetConfig()
     t0 = time.perf_counter()
     db_path = Path(db_path)
-    fcfg, fcfg_dict = _filter_config(cfg)
     with open_database(db_path) as db:
         raw_rate = float(db.attrs.get("rate_hz", 1000.0))
         factor = cfg.factor(raw_rate)
+        fcfg, fcfg_dict = _filter_config(cfg)
         names = list(db.names)
         if cfg.scenarios:
             missing = [s for s in cfg.scenarios if s not in names]
