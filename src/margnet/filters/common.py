@@ -1,0 +1,170 @@
+"""Pieces shared by the orientation filters: input checks, initial attitude, numba quaternion kernels.
+
+Invalid samples (the same rule for every filter, batch and streaming alike):
+
+* a gyroscope sample with a NaN/inf component is treated as *zero rotation* for that
+  step (the attitude is held; the EKF still grows its covariance);
+* an accelerometer sample that is non-finite or has zero norm skips the accelerometer
+  correction of that step (gyro-only predict);
+* a magnetometer sample that is non-finite or has zero norm skips the magnetometer
+  correction (GRD falls back to its IMU update, the EKF to the accelerometer update).
+
+So a filter never emits a NaN quaternion. Before the first sample with a valid
+accelerometer (and, for 9-axis filters, magnetometer) reading the filter is
+*uninitialised* and outputs the identity quaternion; it then initialises its attitude
+from that sample (:func:`quat_from_acc_mag` / :func:`quat_from_acc`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .. import frames
+from ..errors import ConfigError, DataError
+from ..records import MargRecord
+
+#: Rotation of +90 deg about z: NWU world -> ENU world (``q_enu = Q_NWU_TO_ENU (x) q_nwu``).
+Q_NWU_TO_ENU = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
+
+
+def check_gain(name: str, value, positive: bool = False) -> float:
+    """Return ``float(value)``; raise :class:`ConfigError` if it is not finite (or not > 0 / >= 0)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise ConfigError(f"{name} must be > 0, got {v}")
+    if not positive and v < 0:
+        raise ConfigError(f"{name} must be >= 0, got {v}")
+    return v
+
+
+def valid_vec(v: np.ndarray) -> bool:
+    """True when the 3-vector is finite and not all zero (usable as a direction)."""
+    return bool(np.all(np.isfinite(v)) and np.any(v != 0.0))
+
+
+def quat_from_acc(acc) -> np.ndarray:
+    """Attitude (``w >= 0``) from one accelerometer sample: roll and pitch, yaw = 0.
+
+    Parameters
+    ----------
+    acc : array_like, (3,)
+        Specific force in the body frame (any unit; only the direction is used).
+    """
+    a = np.asarray(acc, dtype=float)
+    roll = math.atan2(a[1], a[2])
+    pitch = math.atan2(-a[0], math.hypot(a[1], a[2]))
+    return frames.quat_canonical(frames.quat_from_euler([roll, pitch, 0.0]))
+
+
+def quat_from_acc_mag(acc, mag) -> np.ndarray:
+    """Attitude (``w >= 0``, body -> ENU) from one accelerometer and magnetometer sample (TRIAD).
+
+    Up is the accelerometer direction; east is ``mag x up`` (so the horizontal field
+    points to world +y, magnetic north); north completes the frame. Falls back to
+    :func:`quat_from_acc` when the field is parallel to gravity.
+    """
+    up = np.asarray(acc, dtype=float)
+    up = up / np.linalg.norm(up)
+    east = np.cross(np.asarray(mag, dtype=float), up)
+    ne = np.linalg.norm(east)
+    if not ne > 1e-12 * np.linalg.norm(mag):
+        return quat_from_acc(acc)
+    east /= ne
+    north = np.cross(up, east)
+    # rows of R (body -> world) are the world axes expressed in body coordinates
+    return frames.matrix_to_quat(np.stack([east, north, up]))
+
+
+def check_marg(marg: MargRecord, need_mag: bool, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Validate a record for a batch filter run; returns C-contiguous float64 ``gyr, acc, mag``.
+
+    Raises
+    ------
+    DataError
+        On bad shapes, non-positive rate, non-monotonic time, a missing magnetometer for a
+        9-axis filter, or an input with no usable sample at all.
+    """
+    src = marg.source or None
+    n = marg.n
+    if not (np.isfinite(marg.rate_hz) and marg.rate_hz > 0):
+        raise DataError(f"{name}: rate_hz must be positive and finite, got {marg.rate_hz}", src)
+    t = np.asarray(marg.t_s, dtype=float)
+    if t.ndim != 1 or n < 1:
+        raise DataError(f"{name}: t_s must be a non-empty 1-D array, got shape {t.shape}", src)
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise DataError(f"{name}: time t_s is not finite and strictly increasing", src)
+    arrs = {}
+    for key, a in (("gyr_rads", marg.gyr_rads), ("acc_mps2", marg.acc_mps2), ("mag_uT", marg.mag_uT)):
+        if a is None:
+            arrs[key] = None
+            continue
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        if a.shape != (n, 3):
+            raise DataError(f"{name}: {key} has shape {a.shape}, expected ({n}, 3)", src)
+        arrs[key] = a
+    gyr, acc, mag = arrs["gyr_rads"], arrs["acc_mps2"], arrs["mag_uT"]
+    if gyr is None or acc is None:
+        raise DataError(f"{name}: needs gyroscope and accelerometer channels", src)
+    if need_mag and mag is None:
+        raise DataError(f"{name}: needs a magnetometer channel (use the 6-axis variant {name}6)", src)
+    if not np.any(np.all(np.isfinite(gyr), axis=1)):
+        raise DataError(f"{name}: the gyroscope holds no finite sample", src)
+    acc_ok = np.all(np.isfinite(acc), axis=1) & np.any(acc != 0, axis=1)
+    if not acc_ok.any():
+        raise DataError(f"{name}: the accelerometer holds no finite, non-zero sample", src)
+    if need_mag:
+        mag_ok = np.all(np.isfinite(mag), axis=1) & np.any(mag != 0, axis=1)
+        if not (acc_ok & mag_ok).any():
+            raise DataError(f"{name}: no sample has both a valid accelerometer and magnetometer reading", src)
+    return gyr, acc, (mag if need_mag else None)
+
+
+def first_init_index(acc: np.ndarray, mag: np.ndarray | None) -> int:
+    """Index of the first sample usable for initialisation (valid acc, and mag when given)."""
+    ok = np.all(np.isfinite(acc), axis=1) & np.any(acc != 0, axis=1)
+    if mag is not None:
+        ok &= np.all(np.isfinite(mag), axis=1) & np.any(mag != 0, axis=1)
+    return int(np.argmax(ok)) if ok.any() else -1
+
+
+def as_quat0(q0) -> np.ndarray:
+    """Validate a user-given initial quaternion ``[w, x, y, z]`` (normalised copy)."""
+    q = np.asarray(q0, dtype=float).reshape(-1)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) == 0:
+        raise ConfigError(f"initial quaternion must be 4 finite numbers, not all zero; got {q0!r}")
+    return q / np.linalg.norm(q)
+
+
+# --- numba kernels -------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def nb_finite3(x, y, z):
+    """True when all three components are finite."""
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+
+
+@njit(cache=True)
+def nb_valid3(x, y, z):
+    """True when finite and not all zero (a usable direction)."""
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and (x != 0.0 or y != 0.0 or z != 0.0)
+
+
+@njit(cache=True)
+def nb_canonical_into(q, out, i):
+    """Write ``q`` normalised with ``w >= 0`` into row ``i`` of ``out``."""
+    s = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0.0:
+        s = -s
+    out[i, 0] = q[0] * s
+    out[i, 1] = q[1] * s
+    out[i, 2] = q[2] * s
+    out[i, 3] = q[3] * s
