@@ -24,18 +24,20 @@ from margnet.dataset import (
 )
 from margnet.errors import ConfigError, DataError
 from margnet.features import decimate, imuf
-from margnet.frames import G_WORLD_MPS2, quat_from_euler, quat_rotate_inv
+from margnet.filters import run_filter
+from margnet.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate_inv, quat_to_euler
 from margnet.io.database import write_database
 from margnet.records import MargRecord, Scenario, TruthRecord
 
 EARTH_UT = np.array([0.0, 20.0, -43.0])  # world ENU, roughly central Europe
 
 
-def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind: str = "test") -> Scenario:
-    """Closed-form motion: sinusoidal translation, yaw spin and a roll wobble; noisy sensors."""
+def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind: str = "test",
+                      translate: bool = True) -> Scenario:
+    """Closed-form motion: sinusoidal translation (optional), yaw spin and a roll wobble; noisy sensors."""
     t = np.arange(int(round(seconds * rate))) / rate
     w = 2 * np.pi * np.array([0.4, 0.3, 0.5])
-    amp = np.array([1.0, 0.8, 0.3])
+    amp = np.array([1.0, 0.8, 0.3]) if translate else np.zeros(3)
     pos = amp * np.sin(w * t[:, None])
     vel = amp * w * np.cos(w * t[:, None])
     acc = -amp * w**2 * np.sin(w * t[:, None])
@@ -134,6 +136,26 @@ def test_process_scenario_without_filters(rng):
     v = scn.truth.vel_mps[9] + np.cumsum(out["target"][1:], axis=0) * 0.01 - 0.0005 * (a_at[1:] - a_at[0])
     np.testing.assert_allclose(v, out["vel_mps"][1:], atol=1e-5)
     assert not any(k.startswith(("EKF", "GRD", "VQF")) for k in out)
+
+
+def test_filters_run_at_the_nn_rate(rng):
+    # no translation: gravity is the only specific force, so every filter must find the true attitude
+    scn = analytic_scenario("000_spin", 6.0, rng, translate=False)
+    out = process_scenario(scn, 10, DatasetConfig(), 1000.0)
+    m = out["t_s"].shape[0]
+    for f in ("EKF", "GRD", "VQF"):
+        q = out[f"{f}q"]
+        assert q.shape == (m, 4) and (q[:, 0] >= 0).all()
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+        np.testing.assert_allclose(out[f"{f}e"], quat_to_euler(q), atol=1e-12)
+        err_deg = np.degrees(quat_angle(q, out["ANGq"]))[100:]  # after 1 s of convergence
+        # 0.5 rad/s of yaw times the block mean's 4.5 ms delay is 0.13 deg of the error
+        assert err_deg.mean() < 0.5, f
+        assert np.sqrt(np.mean((out[f"{f}a"][100:] - out["target"][100:]) ** 2)) < 0.2, f
+    # the filters saw the decimated record, not the raw one
+    raw = run_filter("GRD", MargRecord(t_s=out["t_s"], acc_mps2=out["Acc"], gyr_rads=out["Gyr"],
+                                       mag_uT=out["Mag"], rate_hz=100.0))
+    np.testing.assert_allclose(out["GRDq"], raw.quat_wxyz, atol=1e-12)
 
 
 def test_process_scenario_rejects_bad_data(rng):
@@ -257,6 +279,21 @@ def test_cli_build_info_and_errors(tiny_db, tmp_path, capsys):
     assert not (tmp_path / "x.h5").exists()
     assert main(["dataset", "build", str(tmp_path / "nope.h5"), "--out", str(tmp_path / "x.h5")]) == 2
     assert "database not found" in capsys.readouterr().err
+
+
+def test_build_with_filters_and_config_file(tiny_db, tmp_path):
+    cfg = tmp_path / "ds.toml"
+    cfg.write_text('rate_hz = 50\nfilters = ["GRD", "EKF"]\n[split]\ntrain = 0.5\nvalidation = 0.25\ntest = 0.25\n'
+                   '[filter_config.grd]\nbeta = 0.05\n')
+    out = tmp_path / "f.h5"
+    assert main(["dataset", "build", str(tiny_db), "--out", str(out), "--config", str(cfg), "--quiet"]) == 0
+    ds = Dataset.open(out)
+    assert ds.rate_hz == 50.0 and ds.config["filter_config"]["grd"]["beta"] == 0.05
+    assert "EKFq" in ds.tokens and "GRDa" in ds.tokens and "VQFe" not in ds.tokens
+    X, Y, seg = ds.arrays("AccGyrMagGRDeIMUf", "validation")
+    assert X.shape[1] == 16 and np.isfinite(X).all() and np.isfinite(Y).all()
+    # the cut nearest to 50 % is off by at most half the longest scenario (3.5 s of 14.5 s)
+    assert abs(ds.n_samples("train") / ds.n_samples("all") - 0.5) <= 175 / 1450
 
 
 def test_open_rejects_non_datasets(tiny_db, tmp_path):

@@ -33,6 +33,7 @@ from . import channels as ch
 from .config import to_dict
 from .errors import ConfigError, DataError, check_finite
 from .features import block_end_indices, decimate, decimation_factor, group_delay_s, imuf
+from .filters import FilterConfig, run_filter
 from .frames import quat_canonical, quat_to_euler
 from .io.h5 import get_json_attr, h5_create, h5_open, put, put_json_attr
 from .provenance import code_version
@@ -75,7 +76,7 @@ class DatasetConfig:
     butter_cutoff: float = 0.8  # fraction of the output Nyquist frequency
     imuf_window: int = 20  # samples (paper: 20, i.e. 200 ms at 100 Hz)
     filters: list[str] = field(default_factory=lambda: list(FILTERS))
-    filter_config: dict[str, Any] = field(default_factory=dict)  # margnet.filters.FilterConfig keys
+    filter_config: FilterConfig = field(default_factory=FilterConfig)  # [filter_config.ekf|grd|vqf]
     split: SplitConfig = field(default_factory=SplitConfig)
     scenarios: list[str] = field(default_factory=list)  # subset of the database; empty = all
 
@@ -154,7 +155,7 @@ def _check_time(t: np.ndarray, rate_hz: float, where: str, path) -> None:
 
 
 def process_scenario(scn: Scenario, factor: int, cfg: DatasetConfig, raw_rate_hz: float,
-                     filter_cfg=None, path=None) -> dict[str, np.ndarray]:
+                     path=None) -> dict[str, np.ndarray]:
     """All channel arrays of one scenario at the NN rate (keys: tokens and ``t_s, target, ...``).
 
     Raises
@@ -202,12 +203,10 @@ def process_scenario(scn: Scenario, factor: int, cfg: DatasetConfig, raw_rate_hz
     out["ANGe"] = quat_to_euler(q_true)
     out["IMUf"] = imuf(acc, gyr, rate, cfg.imuf_window)
     if cfg.filters:
-        from .filters import run_filter
-
         marg = MargRecord(t_s=out["t_s"], acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rate,
                           source=f"{scn.name} decimated by {factor}")
         for name in cfg.filters:
-            rec = run_filter(name, marg, filter_cfg)
+            rec = run_filter(name, marg, cfg.filter_config)
             out[f"{name}q"] = quat_canonical(rec.quat_wxyz)
             out[f"{name}e"] = np.asarray(rec.euler_rad, dtype=np.float64)
             out[f"{name}a"] = np.asarray(rec.acc_ext_mps2, dtype=np.float64)
@@ -232,16 +231,6 @@ def file_sha256(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _filter_config(cfg: DatasetConfig):
-    if not cfg.filters:
-        return None, {}
-    from .config import from_dict
-    from .filters import FilterConfig
-
-    fcfg = from_dict(FilterConfig, cfg.filter_config, where="config.filter_config")
-    return fcfg, to_dict(fcfg)
 
 
 def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig | None = None, seed: int = 0,
@@ -269,7 +258,6 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
     with open_database(db_path) as db:
         raw_rate = float(db.attrs.get("rate_hz", 1000.0))
         factor = cfg.factor(raw_rate)
-        fcfg, fcfg_dict = _filter_config(cfg)
         names = list(db.names)
         if cfg.scenarios:
             missing = [s for s in cfg.scenarios if s not in names]
@@ -280,11 +268,9 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
             raise DataError("database holds no scenarios", db_path)
         sha = file_sha256(db_path)
         rate = raw_rate / factor
-        record = to_dict(cfg)
-        record["filter_config"] = fcfg_dict  # the resolved filter settings, defaults included
         with h5_create(out_path) as f:
             f.attrs["format"] = FORMAT
-            put_json_attr(f, "config", record)
+            put_json_attr(f, "config", to_dict(cfg))  # every setting, filter defaults included
             f.attrs["seed"] = int(seed)
             f.attrs["code_version"] = code_version()
             f.attrs["source_db"] = str(db_path)
@@ -299,7 +285,7 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
             lengths = []
             for i, name in enumerate(names):
                 scn = db.load(name)
-                arrs = process_scenario(scn, factor, cfg, raw_rate, fcfg, db_path)
+                arrs = process_scenario(scn, factor, cfg, raw_rate, db_path)
                 g = root.create_group(name)
                 g.attrs["kind"] = str(scn.kind)
                 g.attrs["n"] = int(arrs["t_s"].shape[0])
