@@ -1,0 +1,480 @@
+"""Generic MARG logs (CSV or HDF5) with a column/unit mapping, and the input checks shared by all log readers.
+
+Without a mapping file an HDF5 file with datasets ``ts`` (s), ``acc`` (m/s^2, (N,3)),
+``gyr`` (rad/s, (N,3)) and optionally ``mag`` (uT, (N,3)) and ``baro`` (m, (N,)) loads
+as is (contract of ``margnet estimate``); a dataset's ``unit`` attribute, when present,
+overrides those defaults. A CSV without mapping needs the columns ``ts``, ``acc_x``,
+``acc_y``, ``acc_z``, ``gyr_x``, ``gyr_y``, ``gyr_z`` and optionally ``mag_x..z``, ``baro``.
+
+A mapping file (TOML or JSON, strict keys, see :class:`LogMapping`) names the columns
+(CSV) or datasets (HDF5) of each channel, their unit, an optional raw-count ``scale`` and
+the body axes, e.g. for an FRD sensor logging g and deg/s in milliseconds::
+
+    axes = ["x", "-y", "-z"]          # FLU x, y, z from the sensor's x, -y, -z
+    [time]
+    columns = ["timestamp"]
+    unit = "ms"
+    [acc]
+    columns = ["ax", "ay", "az"]
+    unit = "g"
+    [gyr]
+    columns = ["gx", "gy", "gz"]
+    unit = "deg/s"
+    [mag]
+    ignore = true                     # an IMU-only log
+
+:func:`check_marg` is the validation every reader applies: finite, strictly increasing
+time without gaps, no NaN, and unit plausibility (``|acc|`` near 9.81 m/s^2, gyro
+magnitudes inside a MEMS gyro's range and consistent with the magnetometer's rotation,
+``|mag|`` near the Earth field). Each failure is one-line
+:class:`~margnet.errors.DataError` naming the file and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..errors import DataError
+from ..frames import GRAVITY_MPS2
+from ..records import MargRecord
+
+# --- units ------------------------------------------------------------------------------
+# factor to SI (s, m/s^2, rad/s, uT, m); keys are matched case-insensitively per channel,
+# so "mg" is milli-g for acc and milligauss for mag.
+TIME_UNITS = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+ACC_UNITS = {"m/s^2": 1.0, "m/s2": 1.0, "m/s/s": 1.0, "m/s²": 1.0, "mps2": 1.0,
+             "g": GRAVITY_MPS2, "mg": GRAVITY_MPS2 * 1e-3}
+GYR_UNITS = {"rad/s": 1.0, "mrad/s": 1e-3, "deg/s": np.pi / 180.0, "dps": np.pi / 180.0,
+             "°/s": np.pi / 180.0, "mdeg/s": np.pi / 180e3}
+MAG_UNITS = {"ut": 1.0, "µt": 1.0, "nt": 1e-3, "mt": 1e3, "t": 1e6, "g": 100.0, "gauss": 100.0, "mg": 0.1}
+BARO_UNITS = {"m": 1.0, "dm": 0.1, "cm": 1e-2, "mm": 1e-3, "ft": 0.3048}
+#: pressure units (to Pa) accepted for ``baro``; converted to altitude relative to the first sample
+PRESSURE_UNITS = {"pa": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
+_TABLES = {"time": TIME_UNITS, "acc": ACC_UNITS, "gyr": GYR_UNITS, "mag": MAG_UNITS, "baro": BARO_UNITS}
+DEFAULT_UNITS = {"time": "s", "acc": "m/s^2", "gyr": "rad/s", "mag": "uT", "baro": "m"}
+
+#: full range of common MEMS gyros (2000 deg/s) with a 15 % margin, rad/s
+GYRO_MAX_RADS = 1.15 * np.deg2rad(2000.0)
+#: plausible median |acc| (m/s^2): quadcopters hover near 1 g, handheld / bench logs sit at 1 g
+ACC_MEDIAN_RANGE = (4.0, 20.0)
+#: plausible median |mag| (uT): the Earth field is 25-65 uT; indoor logs and calibration offsets widen it
+MAG_MEDIAN_RANGE = (8.0, 200.0)
+
+
+def unit_factor(channel: str, unit: str, where: str = "", path=None) -> float:
+    """Factor converting ``unit`` to SI for ``channel`` (time/acc/gyr/mag/baro); DataError if unknown."""
+    table = _TABLES[channel]
+    u = unit.strip()
+    for k, v in table.items():
+        if k.lower() == u.lower():
+            return float(v)
+    if channel == "baro" and u.lower() in PRESSURE_UNITS:
+        return float("nan")  # marker: a pressure, converted by _pressure_to_altitude
+    raise DataError(f"{where or channel}: unknown {channel} unit {unit!r} (known: {', '.join(table)}"
+                    + (", Pa, hPa, mbar" if channel == "baro" else "") + ")", path)
+
+
+def pressure_to_altitude(p_pa: np.ndarray) -> np.ndarray:
+    """Altitude (m) relative to the first sample from static pressure (Pa), ISA troposphere formula."""
+    return 44330.77 * (1.0 - (p_pa / p_pa[0]) ** 0.190263)
+
+
+def axes_matrix(axes: list[str] | tuple[str, ...], where: str = "axes", path=None) -> np.ndarray:
+    """Matrix ``C`` with ``v_FLU = C @ v_sensor`` from a spec like ``["x", "-y", "-z"]`` (FRD -> FLU).
+
+    Entry ``i`` names the signed sensor axis that becomes FLU axis ``i``. Only signed
+    permutations with determinant +1 are accepted: a mirror would flip the handedness.
+    """
+    if len(axes) != 3:
+        raise DataError(f"{where}: expected 3 entries like [\"x\", \"-y\", \"-z\"], got {list(axes)}", path)
+    C = np.zeros((3, 3))
+    for i, a in enumerate(axes):
+        s = a.strip().lower()
+        sign = -1.0 if s.startswith("-") else 1.0
+        s = s.lstrip("+-")
+        if s not in ("x", "y", "z"):
+            raise DataError(f"{where}: entry {a!r} is not one of x, y, z, -x, -y, -z", path)
+        C[i, "xyz".index(s)] = sign
+    if not np.allclose(np.abs(C).sum(axis=0), 1.0) or round(np.linalg.det(C)) != 1:
+        raise DataError(f"{where}: {list(axes)} is not a right-handed axis permutation", path)
+    return C
+
+
+# --- mapping ----------------------------------------------------------------------------
+@dataclass
+class ChannelSpec:
+    """Where one channel lives in a log and in which unit.
+
+    ``columns``: CSV column names, or HDF5 1-D dataset paths (3 for a vector, 1 for a scalar).
+    ``dataset``: HDF5 only, one ``(N, 3)`` (or ``(N,)``) dataset instead of ``columns``.
+    ``unit``: unit of the stored values after ``scale`` ("" = the channel default or the
+    dataset's ``unit`` attribute). ``scale``: multiplies the stored values first (raw counts
+    -> ``unit``). ``axes``: per-channel body-axes override (e.g. a magnetometer mounted with
+    other axes than the IMU). ``ignore``: drop the channel (``mag``/``baro`` only).
+    """
+
+    columns: list[str] = field(default_factory=list)
+    dataset: str = ""
+    unit: str = ""
+    scale: float = 1.0
+    axes: list[str] = field(default_factory=list)
+    ignore: bool = False
+
+
+@dataclass
+class LogMapping:
+    """Column/unit mapping of a generic log (TOML/JSON via :func:`margnet.config.load_config`).
+
+    Empty channel specs fall back to the default names of the module docstring; ``mag`` and
+    ``baro`` are optional unless their spec names columns. ``rate_hz`` (Hz) synthesises the
+    time axis when the log has no time column. ``axes`` maps the sensor axes to body FLU.
+    """
+
+    format: Literal["auto", "csv", "hdf5"] = "auto"
+    delimiter: str = ","
+    time: ChannelSpec = field(default_factory=ChannelSpec)
+    rate_hz: float = 0.0
+    acc: ChannelSpec = field(default_factory=ChannelSpec)
+    gyr: ChannelSpec = field(default_factory=ChannelSpec)
+    mag: ChannelSpec = field(default_factory=ChannelSpec)
+    baro: ChannelSpec = field(default_factory=ChannelSpec)
+    axes: list[str] = field(default_factory=lambda: ["x", "y", "z"])
+    check_units: bool = True
+    #: a time step longer than this many median steps is a gap (DataError)
+    max_gap_factor: float = 20.0
+
+
+_CSV_DEFAULTS = {"time": [["ts"], ["t_s"], ["time"], ["t"]],
+                 "acc": [["acc_x", "acc_y", "acc_z"]], "gyr": [["gyr_x", "gyr_y", "gyr_z"]],
+                 "mag": [["mag_x", "mag_y", "mag_z"]], "baro": [["baro"], ["baro_m"]]}
+_H5_DEFAULTS = {"time": ["ts", "t_s"], "acc": ["acc"], "gyr": ["gyr"], "mag": ["mag"], "baro": ["baro"]}
+_VECTOR = {"time": False, "acc": True, "gyr": True, "mag": True, "baro": False}
+_OPTIONAL = ("mag", "baro")
+
+
+# --- validation -------------------------------------------------------------------------
+def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, *, check_units: bool = True,
+               max_gap_factor: float = 20.0, min_samples: int = 10, mag_magnitude: bool = True) -> None:
+    """Validate a MARG record in SI units; raise a one-line DataError naming ``path`` and the column.
+
+    Parameters
+    ----------
+    rec : MargRecord
+        Record already converted to SI and body FLU.
+    names : dict
+        Column names per channel (``time``, ``acc``, ``gyr``, ``mag``, ``baro``) used in
+        messages; a vector channel may give ``"gx,gy,gz"`` to name the component.
+    check_units : bool
+        Also run the unit plausibility checks (acc, gyro, mag, baro).
+    max_gap_factor : float
+        A time step above ``max_gap_factor`` x the median step is a gap.
+    mag_magnitude : bool
+        Check the median ``|mag|`` against the Earth field (off when the count scale is unknown).
+    """
+    names = names or {}
+    nm = {k: names.get(k, k) for k in ("time", "acc", "gyr", "mag", "baro")}
+    t = np.asarray(rec.t_s, dtype=float)
+    if t.ndim != 1 or t.size < min_samples:
+        raise DataError(f"{nm['time']}: only {t.size} samples (need at least {min_samples})", path)
+    _check_finite(nm["time"], t, path)
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(f"{nm['time']}: time is not strictly increasing at sample {i + 1} "
+                        f"({t[i]:.6g} -> {t[i + 1]:.6g} s, {bad.size} such steps)", path)
+    med = float(np.median(dt))
+    gaps = np.flatnonzero(dt > max_gap_factor * med)
+    if gaps.size:
+        i = int(gaps[0])
+        raise DataError(f"{nm['time']}: gap of {dt[i]:.4g} s at t = {t[i] - t[0]:.4g} s "
+                        f"({dt[i] / med:.0f}x the median step {med:.3g} s; {gaps.size} gaps)", path)
+    rate = 1.0 / med
+    if check_units and not (5.0 <= rate <= 50000.0):
+        hint = _time_hint(rate)
+        raise DataError(f"{nm['time']}: implausible sampling rate {rate:.4g} Hz{hint}", path)
+    for key, arr in (("acc", rec.acc_mps2), ("gyr", rec.gyr_rads), ("mag", rec.mag_uT), ("baro", rec.baro_m)):
+        if arr is None:
+            continue
+        a = np.asarray(arr, dtype=float)
+        want = (t.size, 3) if key != "baro" else (t.size,)
+        if a.shape != want:
+            raise DataError(f"{nm[key]}: shape {a.shape}, expected {want}", path)
+        _check_finite(nm[key], a, path)
+    if check_units:
+        _check_units(rec, path, nm, mag_magnitude)
+
+
+def _check_finite(name: str, a: np.ndarray, path) -> None:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        comp = name.split(",")
+        col = comp[int(idx[1])].strip() if a.ndim == 2 and len(comp) == a.shape[1] else name
+        raise DataError(f"{col}: {int(bad.sum())} NaN/inf values (first at sample {int(idx[0])})", path)
+
+
+def _time_hint(rate: float) -> str:
+    for unit, f in (("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9), ("s", 1.0)):
+        # the rate the same numbers would give if they were in `unit` instead of seconds
+        r = rate / f
+        if 5.0 <= r <= 50000.0:
+            return f"; the time values look like {unit}, not s"
+    return ""
+
+
+def _check_units(rec: MargRecord, path, nm: dict[str, str], mag_magnitude: bool = True) -> None:
+    acc_med = float(np.median(np.linalg.norm(rec.acc_mps2, axis=1)))
+    if not ACC_MEDIAN_RANGE[0] <= acc_med <= ACC_MEDIAN_RANGE[1]:
+        hint = ""
+        if ACC_MEDIAN_RANGE[0] <= acc_med * GRAVITY_MPS2 <= ACC_MEDIAN_RANGE[1]:
+            hint = "; the values look like g given as m/s^2"
+        elif ACC_MEDIAN_RANGE[0] <= acc_med / GRAVITY_MPS2 <= ACC_MEDIAN_RANGE[1]:
+            hint = "; the values look like m/s^2 given as g"
+        elif ACC_MEDIAN_RANGE[0] <= acc_med / 1e3 <= ACC_MEDIAN_RANGE[1] or \
+                ACC_MEDIAN_RANGE[0] <= acc_med * GRAVITY_MPS2 / 1e3 <= ACC_MEDIAN_RANGE[1]:
+            hint = "; the values look like mg or raw counts"
+        raise DataError(f"{nm['acc']}: median |acc| = {acc_med:.4g} m/s^2 after unit conversion, "
+                        f"expected about {GRAVITY_MPS2}{hint}", path)
+    w = np.linalg.norm(rec.gyr_rads, axis=1)
+    w_hi = float(np.quantile(w, 0.999))
+    if w_hi > GYRO_MAX_RADS:
+        hint = "; the values look like deg/s given as rad/s" if w_hi * np.pi / 180 <= GYRO_MAX_RADS else ""
+        raise DataError(f"{nm['gyr']}: |gyro| reaches {w_hi:.4g} rad/s, beyond a 2000 deg/s gyro{hint}", path)
+    if rec.mag_uT is not None:
+        m_med = float(np.median(np.linalg.norm(rec.mag_uT, axis=1)))
+        if mag_magnitude and not MAG_MEDIAN_RANGE[0] <= m_med <= MAG_MEDIAN_RANGE[1]:
+            hint = ""
+            for unit, f in (("gauss", 100.0), ("nT", 1e-3), ("mG", 0.1)):
+                if MAG_MEDIAN_RANGE[0] <= m_med * f <= MAG_MEDIAN_RANGE[1]:
+                    hint = f"; the values look like {unit} given as uT"
+                    break
+            raise DataError(f"{nm['mag']}: median |mag| = {m_med:.4g} uT after unit conversion, "
+                            f"expected 25-65 uT (Earth field){hint}", path)
+        ratio = gyro_mag_rotation_ratio(rec.t_s, rec.gyr_rads, rec.mag_uT)
+        if ratio is not None and not (1 / 6 <= ratio <= 6):
+            hint = "deg/s given as rad/s" if ratio > 6 else "rad/s given as deg/s"
+            raise DataError(f"{nm['gyr']}: the gyro integrates to {ratio:.3g}x the rotation the magnetometer "
+                            f"shows; looks like {hint}", path)
+    if rec.baro_m is not None:
+        span = float(np.ptp(rec.baro_m))
+        if span > 2000.0:
+            raise DataError(f"{nm['baro']}: barometric altitude spans {span:.4g} m; wrong unit "
+                            f"(cm given as m?)", path)
+
+
+def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotation_rad: float = 2.0):
+    """Ratio of the rotation the gyro reports to the rotation of the magnetic field direction.
+
+    For a field fixed in the world the body-frame direction ``u = m / |m|`` moves as
+    ``du/dt = -omega x u``, so ``sum |omega x u| dt`` (gyro) and ``sum |du|`` (magnetometer,
+    low-passed at ``lp_hz`` to remove noise) agree up to disturbances; a deg/s <-> rad/s
+    mix-up shows as a ratio near 57 or 1/57. Returns None when the field direction turns by
+    less than ``min_rotation_rad`` in total (too little rotation to tell).
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    t = np.asarray(t_s, dtype=float)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    m = np.asarray(mag_uT, dtype=float)
+    if fs > 4 * lp_hz and m.shape[0] > 30:
+        # zero-phase is fine here: this is an offline plausibility check, not an estimator
+        m = sosfiltfilt(butter(2, lp_hz, fs=fs, output="sos"), m, axis=0)
+    u = m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
+    s_mag = float(np.sum(np.linalg.norm(np.diff(u, axis=0), axis=1)))
+    if s_mag < min_rotation_rad:
+        return None
+    w = np.asarray(gyr_rads, dtype=float)
+    if fs > 4 * lp_hz and w.shape[0] > 30:
+        w = sosfiltfilt(butter(2, lp_hz, fs=fs, output="sos"), w, axis=0)
+    s_gyr = float(np.sum(np.linalg.norm(np.cross(w[:-1], u[:-1]), axis=1) * np.diff(t)))
+    return s_gyr / s_mag
+
+
+# --- reading ----------------------------------------------------------------------------
+def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, ...] = ("acc", "gyr")) -> MargRecord:
+    """Read a generic CSV or HDF5 MARG log into a :class:`MargRecord` (SI, body FLU), validated.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.csv`` / ``.txt`` or ``.h5`` / ``.hdf5`` file (or any name with ``mapping.format``).
+    mapping : LogMapping, optional
+        Column/unit mapping; None uses the defaults of the module docstring.
+    required : tuple of str
+        Channels that must be present (``"mag"`` for a model that uses the magnetometer);
+        a missing one raises a DataError naming the column(s) looked for.
+    """
+    p = Path(path)
+    m = mapping or LogMapping()
+    if not p.is_file():
+        raise DataError("log file not found", p)
+    fmt = m.format
+    if fmt == "auto":
+        fmt = "hdf5" if p.suffix.lower() in (".h5", ".hdf5", ".hdf") else "csv"
+    raw, names, units = (_load_hdf5 if fmt == "hdf5" else _load_csv)(p, m)
+    for ch in required:
+        if ch not in raw:
+            raise DataError(f"missing channel {ch!r}: no column/dataset {names.get(ch, ch)!r}", p)
+    if "time" in raw:
+        t = raw["time"] * unit_factor("time", units["time"], names["time"], p)
+    elif m.rate_hz > 0:
+        t = np.arange(raw["acc"].shape[0]) / m.rate_hz
+    else:
+        raise DataError(f"missing time column {names.get('time', 'ts')!r} (or set rate_hz in the mapping)", p)
+    for ch, a in raw.items():
+        # before the axes matrix mixes components (NaN * 0 is NaN) so the message names the column
+        _check_finite(names[ch], a, p)
+    C_all = axes_matrix(m.axes, "axes", p)
+    si: dict[str, np.ndarray] = {}
+    for ch in ("acc", "gyr", "mag", "baro"):
+        if ch not in raw:
+            continue
+        spec: ChannelSpec = getattr(m, ch)
+        f = unit_factor(ch, units[ch], names[ch], p)
+        v = raw[ch] * spec.scale
+        if ch == "baro":
+            v = pressure_to_altitude(v * PRESSURE_UNITS[units[ch].lower()]) if np.isnan(f) else v * f
+        else:
+            C = axes_matrix(spec.axes, f"{ch}.axes", p) if spec.axes else C_all
+            v = (v * f) @ C.T
+        si[ch] = v
+    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    rec = MargRecord(t_s=t, acc_mps2=si["acc"], gyr_rads=si["gyr"], mag_uT=si.get("mag"), rate_hz=rate,
+                     baro_m=si.get("baro"), source=str(p))
+    check_marg(rec, p, names, check_units=m.check_units, max_gap_factor=m.max_gap_factor)
+    return rec
+
+
+def _chosen(spec: ChannelSpec, defaults: list) -> tuple[list, bool]:
+    """Candidate name lists for a channel and whether they were given explicitly."""
+    if spec.dataset:
+        return [[spec.dataset]], True
+    if spec.columns:
+        return [list(spec.columns)], True
+    return defaults, False
+
+
+def _load_csv(p: Path, m: LogMapping):
+    header, n_skip = None, 0
+    try:
+        with open(p, newline="", encoding="utf-8-sig") as fh:
+            for line in fh:
+                n_skip += 1
+                if line.strip() and not line.lstrip().startswith("#"):
+                    header = next(csv.reader([line], delimiter=m.delimiter, skipinitialspace=True))
+                    break
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(f"cannot read CSV ({e})", p) from None
+    if not header:
+        raise DataError("empty CSV file (no header row)", p)
+    cols = [h.strip() for h in header]
+    index = {c: i for i, c in enumerate(cols)}
+    want: dict[str, list[str]] = {}
+    names: dict[str, str] = {}
+    for ch in ("time", "acc", "gyr", "mag", "baro"):
+        spec: ChannelSpec = getattr(m, ch)
+        if spec.ignore:
+            continue
+        if spec.dataset:
+            raise DataError(f"{ch}.dataset is for HDF5 logs; use {ch}.columns for CSV", p)
+        cands, explicit = _chosen(spec, _CSV_DEFAULTS[ch])
+        names[ch] = ",".join(cands[0])
+        n_expect = 3 if _VECTOR[ch] else 1
+        found = None
+        for cand in cands:
+            if len(cand) != n_expect:
+                raise DataError(f"{ch}.columns: expected {n_expect} column name(s), got {cand}", p)
+            if all(c in index for c in cand):
+                found = cand
+                break
+        if found is None:
+            missing = [c for c in cands[0] if c not in index]
+            if explicit or (ch not in _OPTIONAL and ch != "time"):
+                raise DataError(f"missing column {missing[0]!r} for {ch} (columns: {', '.join(cols[:12])}"
+                                f"{', ...' if len(cols) > 12 else ''})", p)
+            continue
+        want[ch] = found
+        names[ch] = ",".join(found)
+    order = [c for ch in want for c in want[ch]]
+    usecols = [index[c] for c in order]
+    try:
+        data = np.loadtxt(p, delimiter=m.delimiter, skiprows=n_skip, usecols=usecols, ndmin=2, dtype=float,
+                          encoding="utf-8-sig")
+    except ValueError as e:
+        msg = str(e).splitlines()[0]
+        mm = re.search(r"row (\d+), column (\d+)", msg)
+        if mm:
+            col = cols[int(mm.group(2)) - 1] if int(mm.group(2)) - 1 < len(cols) else mm.group(2)
+            row = int(mm.group(1))  # numpy counts data rows from 0 after the skipped lines
+            raise DataError(f"{col}: unreadable value in data row {row} (file line {row + n_skip + 1}): "
+                            f"{msg}", p) from None
+        raise DataError(f"unreadable CSV ({msg})", p) from None
+    raw: dict[str, np.ndarray] = {}
+    k = 0
+    for ch, cs in want.items():
+        block = data[:, k:k + len(cs)]
+        raw[ch] = block if _VECTOR[ch] else block[:, 0]
+        k += len(cs)
+    units = {ch: (getattr(m, ch).unit or DEFAULT_UNITS[ch]) for ch in DEFAULT_UNITS}
+    return raw, names, units
+
+
+def _load_hdf5(p: Path, m: LogMapping):
+    from .h5 import h5_open
+
+    raw: dict[str, np.ndarray] = {}
+    names: dict[str, str] = {}
+    units: dict[str, str] = {}
+    with h5_open(p, "log file") as f:
+        for ch in ("time", "acc", "gyr", "mag", "baro"):
+            spec: ChannelSpec = getattr(m, ch)
+            if spec.ignore:
+                continue
+            if spec.dataset:
+                cands, explicit = [[spec.dataset]], True
+            elif spec.columns:
+                cands, explicit = [list(spec.columns)], True
+            else:
+                cands, explicit = [[d] for d in _H5_DEFAULTS[ch]], False
+            names[ch] = ",".join(cands[0])
+            found = next((c for c in cands if all(d in f for d in c)), None)
+            if found is None:
+                if explicit or (ch not in _OPTIONAL and ch != "time"):
+                    miss = next(d for d in cands[0] if d not in f)
+                    raise DataError(f"missing dataset {miss!r} for {ch}", p)
+                continue
+            names[ch] = ",".join(found)
+            try:
+                arrs = [np.asarray(f[d][()], dtype=float) for d in found]
+            except (TypeError, ValueError, OSError, AttributeError, KeyError) as e:
+                raise DataError(f"{names[ch]}: unreadable dataset ({e})", p) from None
+            if len(arrs) == 1:
+                a = arrs[0]
+            else:
+                if any(x.ndim != 1 for x in arrs):
+                    raise DataError(f"{names[ch]}: component datasets must be 1-D", p)
+                a = np.column_stack(arrs)
+            if _VECTOR[ch] and (a.ndim != 2 or a.shape[1] != 3):
+                raise DataError(f"{names[ch]}: shape {a.shape}, expected (N, 3)", p)
+            if not _VECTOR[ch]:
+                if a.ndim == 2 and a.shape[1] == 1:
+                    a = a[:, 0]
+                if a.ndim != 1:
+                    raise DataError(f"{names[ch]}: shape {a.shape}, expected (N,)", p)
+            raw[ch] = a
+            attr = f[found[0]].attrs.get("unit", "")
+            attr = attr.decode() if isinstance(attr, bytes) else str(attr)
+            units[ch] = spec.unit or attr or DEFAULT_UNITS[ch]
+    lens = {ch: a.shape[0] for ch, a in raw.items()}
+    if len(set(lens.values())) > 1:
+        raise DataError("datasets differ in length: " + ", ".join(f"{names[c]}={n}" for c, n in lens.items()), p)
+    for ch in DEFAULT_UNITS:
+        units.setdefault(ch, getattr(m, ch).unit or DEFAULT_UNITS[ch])
+    return raw, names, units
