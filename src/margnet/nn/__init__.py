@@ -1,0 +1,26 @@
+"""Shallow networks (CFNN1, CFNN2, FTDNN), their trainers and model files (paper §2.7-2.9).
+
+Public API::
+
+    from margnet.nn import Estimator, TrainConfig, fit
+    est, result = fit((X, Y, seg), (Xv, Yv, segv), TrainConfig(arch="cfnn2", hidden=34), seed=0)
+    est.save("model.safetensors"); Estimator.load("model.safetensors").predict(X, seg)
+
+torch is imported only by the trainers, so loading a model and predicting stays light.
+"""
+
+from .configs import FastConfig, LMConfig
+from .estimator import Estimator
+from .flops import flops_per_sample
+from .init import initialize
+from .modelfile import FORMAT as MODEL_FORMAT
+from .modelfile import load_model, save_model
+from .models import ARCHS, Architecture, Network, architecture, count_parameters, delay_embed, tensor_shapes
+from .scaling import MinMax
+from .training import TrainConfig, evaluate, fit
+
+__all__ = [
+    "ARCHS", "Architecture", "Estimator", "FastConfig", "LMConfig", "MODEL_FORMAT", "MinMax", "Network",
+    "TrainConfig", "architecture", "count_parameters", "delay_embed", "evaluate", "fit", "flops_per_sample",
+    "initialize", "load_model", "save_model", "tensor_shapes",
+]

@@ -1,0 +1,146 @@
+"""Torch forward pass and analytic per-output Jacobian of the shallow networks (internal).
+
+Both trainers work on a flat float parameter vector laid out as
+:func:`margnet.nn.models.tensor_shapes`; :func:`unflatten` gives views into it, so a
+step on the vector is a step on the weights.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from .models import Architecture, layer_sources
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"auto"`` -> CUDA when available else CPU; ``"cpu"``; ``"cuda"`` (must exist)."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device 'cuda' requested but torch sees no CUDA device")
+    if device not in ("cpu", "cuda"):
+        raise ConfigError(f"unknown device {device!r} (valid: auto, cpu, cuda)")
+    return torch.device(device)
+
+
+def set_threads(threads: int | None) -> None:
+    """Fix torch's intra-op thread count (results are reproducible for a fixed count)."""
+    if threads is not None:
+        if threads < 1:
+            raise ConfigError(f"threads must be >= 1, got {threads}")
+        torch.set_num_threads(int(threads))
+
+
+def default_threads() -> int:
+    """Threads used when none are given: the CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def unflatten(x: torch.Tensor, shapes: dict[str, tuple[int, ...]]) -> dict[str, torch.Tensor]:
+    """Name -> view of the flat vector ``x`` with the given shapes (no copies)."""
+    out, i = {}, 0
+    for k, s in shapes.items():
+        n = int(np.prod(s))
+        out[k] = x[i:i + n].view(s)
+        i += n
+    return out
+
+
+def forward(arch: Architecture, P: dict[str, torch.Tensor], U: torch.Tensor, keep: bool = False):
+    """Processed outputs (B, K) of the network; with ``keep`` also the hidden activations."""
+    n_layers = len(arch.hidden) + 1
+    acts: dict[int, torch.Tensor] = {}
+    y = None
+    for m in range(1, n_layers + 1):
+        has_in, prev = layer_sources(arch, m)
+        z = P[f"b{m}"]
+        if has_in:
+            z = torch.addmm(z, U, P[f"IW{m}"].T)
+        for l in prev:
+            z = torch.addmm(z, acts[l], P[f"LW{m}_{l}"].T)
+        if m < n_layers:
+            acts[m] = torch.sigmoid(z)
+        else:
+            y = z
+    return (y, acts) if keep else y
+
+
+def jacobian(arch: Architecture, P: dict[str, torch.Tensor], shapes: dict[str, tuple[int, ...]],
+             U: torch.Tensor, out_weight: torch.Tensor, J: torch.Tensor | None = None):
+    """Outputs and the Jacobian of the *weighted* outputs w.r.t. every parameter.
+
+    Parameters
+    ----------
+    U : (B, n_in) processed inputs
+    out_weight : (K,) factor per output (``1 / gain`` turns processed outputs into target
+        units, so the Jacobian is that of the error in target units, as MATLAB's)
+    J : optional preallocated (B, K, n_params) buffer
+
+    Returns
+    -------
+    y : (B, K) processed outputs; J : (B * K, n_params), row ``b * K + k`` = d(w_k y_k[b]) / d theta
+    """
+    n_layers = len(arch.hidden) + 1
+    y, acts = forward(arch, P, U, keep=True)
+    B, K = y.shape
+    n_params = sum(int(np.prod(s)) for s in shapes.values())
+    # delta[m][b, k, i] = d(w_k y_k[b]) / d(net input of neuron i of layer m)
+    delta = {n_layers: torch.diag_embed(out_weight).expand(B, K, K)}
+    for m in range(n_layers - 1, 0, -1):
+        g = None
+        for j in range(m + 1, n_layers + 1):
+            if m in layer_sources(arch, j)[1]:
+                c = delta[j] @ P[f"LW{j}_{m}"]
+                g = c if g is None else g + c
+        a = acts[m]
+        delta[m] = g * (a * (1.0 - a)).unsqueeze(1)
+    if J is None or J.shape[0] < B:
+        J = torch.empty((B, K, n_params), dtype=U.dtype, device=U.device)
+    J = J[:B]
+    i = 0
+    for name, s in shapes.items():
+        n = int(np.prod(s))
+        m = int(name[1:].split("_")[0]) if name[0] == "b" else int(name[2:].split("_")[0])
+        if name.startswith("b"):
+            src = None
+        elif name.startswith("IW"):
+            src = U
+        else:
+            src = acts[int(name.split("_")[1])]
+        blk = J[:, :, i:i + n]
+        if src is None:
+            blk.copy_(delta[m])
+        else:
+            torch.mul(delta[m].unsqueeze(-1), src[:, None, None, :], out=blk.view(B, K, s[0], s[1]))
+        i += n
+    return y, J.view(B * K, n_params)
+
+
+@dataclass
+class TrainResult:
+    """What a trainer hands back.
+
+    Attributes
+    ----------
+    flat : best parameters (float64, :func:`tensor_shapes` order)
+    epochs : training epochs run
+    stopped : why training stopped (MATLAB's wording for LM)
+    best_epoch : epoch whose weights were kept (best validation performance)
+    wall_s : wall time of the training loop, s
+    history : one dict per epoch (epoch, perf, vperf, val_r, time_s, plus trainer fields)
+    """
+
+    flat: np.ndarray
+    epochs: int
+    stopped: str
+    best_epoch: int
+    wall_s: float
+    history: list[dict] = field(default_factory=list)

@@ -1,0 +1,65 @@
+"""Trainer configurations (torch-free, so configs load without importing torch)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from ..errors import ConfigError
+
+
+@dataclass
+class LMConfig:
+    """``trainlm`` parameters (MATLAB defaults) plus chunking and device.
+
+    ``max_time_s`` (s, None = no limit) is MATLAB's ``time``; ``chunk`` is the number of
+    samples per Jacobian chunk (0 = 2048 on CPU, 16384 on CUDA); ``device`` is
+    ``auto``/``cpu``/``cuda``; ``threads`` fixes torch's CPU threads (None = default).
+    """
+
+    epochs: int = 1000
+    goal: float = 0.0
+    max_fail: int = 6
+    min_grad: float = 1e-7
+    mu: float = 0.001
+    mu_dec: float = 0.1
+    mu_inc: float = 10.0
+    mu_max: float = 1e10
+    max_time_s: float | None = None
+    chunk: int = 0
+    device: str = "auto"
+    threads: int | None = None
+
+    def __post_init__(self):
+        if self.epochs < 0 or self.max_fail < 1 or self.chunk < 0:
+            raise ConfigError("lm: epochs >= 0, max_fail >= 1 and chunk >= 0 are required")
+        if not (0 < self.mu_dec < 1 < self.mu_inc) or self.mu <= 0 or self.mu_max <= 0:
+            raise ConfigError("lm: need mu > 0, mu_max > 0, 0 < mu_dec < 1 < mu_inc")
+        if self.max_time_s is not None and self.max_time_s <= 0:
+            raise ConfigError("lm: max_time_s must be positive (or omitted for no limit)")
+
+
+@dataclass
+class FastConfig:
+    """Knobs of the fast trainer (times in s, rates per step)."""
+
+    method: Literal["adam", "lbfgs"] = "adam"
+    epochs: int = 300
+    batch: int = 256
+    lr: float = 0.01
+    lr_final: float = 1e-4
+    plateau: int = 8
+    plateau_factor: float = 0.3
+    patience: int = 20
+    max_time_s: float | None = None
+    dtype: Literal["float32", "float64"] = "float32"
+    device: str = "cpu"
+    threads: int | None = None
+
+    def __post_init__(self):
+        if self.epochs < 1 or self.batch < 1 or self.patience < 1 or self.plateau < 1:
+            raise ConfigError("fast: epochs, batch, patience and plateau must be >= 1")
+        if not (self.lr > 0 and 0 < self.lr_final <= self.lr and 0 < self.plateau_factor < 1):
+            raise ConfigError("fast: need lr > 0, 0 < lr_final <= lr, 0 < plateau_factor < 1")
+        if self.max_time_s is not None and self.max_time_s <= 0:
+            raise ConfigError("fast: max_time_s must be positive (or omitted for no limit)")

@@ -1,0 +1,127 @@
+"""The fast trainer: Adam on mini-batches with validation early stopping (default for sweeps).
+
+Same objective as LM (MSE in target units, i.e. processed errors divided by the output
+gains) and the same best-validation rule, but first-order steps on shuffled
+mini-batches, in float32 by default. Per epoch: one pass over the shuffled training
+split, then the validation MSE; a lower one stores the weights. The learning rate
+follows a cosine from ``lr`` to ``lr_final`` over ``epochs`` and is cut by
+``plateau_factor`` when the validation MSE has not improved for ``plateau`` epochs;
+training stops after ``patience`` epochs without improvement, at ``epochs``, or at
+``max_time_s``. ``method = "lbfgs"`` instead runs full-batch L-BFGS (float64, strong
+Wolfe line search), evaluated for the comparison in docs/nn.md.
+
+Everything random (the shuffles) comes from a ``torch.Generator`` seeded with ``seed``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from . import _torchnet as tn
+from .configs import FastConfig
+from .models import Network
+
+
+def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None = None, seed: int = 0,
+               callback: Callable[[dict, torch.Tensor], None] | None = None) -> tn.TrainResult:
+    """Train ``net`` (not modified) on processed ``train = (U, T)``; returns the best-validation vector.
+
+    ``out_gain`` are the output mapminmax gains; ``val = (U, T)`` or None (then the
+    training MSE decides the best epoch and the stopping). ``callback(record, x)`` is called
+    after every epoch with the current parameter vector.
+    """
+    cfg = cfg or FastConfig()
+    tn.set_threads(cfg.threads)
+    device = tn.resolve_device(cfg.device)
+    dtype = torch.float32 if cfg.dtype == "float32" else torch.float64
+    if cfg.method == "lbfgs":
+        dtype = torch.float64
+    U, T = (torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device) for a in train)
+    if val is not None:
+        Uv, Tv = (torch.as_tensor(np.ascontiguousarray(a), dtype=dtype, device=device) for a in val)
+    w = torch.as_tensor(1.0 / np.asarray(out_gain, dtype=np.float64), dtype=dtype, device=device)
+    x = torch.as_tensor(net.get_flat(), dtype=dtype, device=device).clone().requires_grad_(True)
+    shapes, arch = net.shapes, net.arch
+
+    def mse(xv, Ua, Ta):
+        with torch.no_grad():
+            P = tn.unflatten(xv, shapes)
+            s = 0.0
+            for i in range(0, Ua.shape[0], 65536):
+                e = (Ta[i:i + 65536] - tn.forward(arch, P, Ua[i:i + 65536])) * w
+                s += float((e.double() ** 2).sum())
+            return s / (Ua.shape[0] * Ta.shape[1])
+
+    gen = torch.Generator(device="cpu").manual_seed(int(seed))
+    t0 = time.perf_counter()
+    best = x.detach().clone()
+    perf = mse(x, U, T)
+    vperf = mse(x, Uv, Tv) if val is not None else perf
+    best_v, best_epoch, since, since_cut = vperf, 0, 0, 0
+    history = [{"epoch": 0, "perf": perf, "vperf": vperf, "lr": cfg.lr, "time_s": 0.0}]
+    if callback is not None:
+        callback(history[-1], x.detach())
+    stopped = "maximum epoch reached"
+    epoch = 0
+    if cfg.method == "adam":
+        opt = torch.optim.Adam([x], lr=cfg.lr)
+    elif cfg.method == "lbfgs":
+        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=20, history_size=20, line_search_fn="strong_wolfe")
+    else:
+        raise ConfigError(f"fast: unknown method {cfg.method!r} (valid: adam, lbfgs)")
+    scale = 1.0
+    N = U.shape[0]
+    for epoch in range(1, cfg.epochs + 1):
+        lr = (cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + math.cos(math.pi * (epoch - 1) / cfg.epochs)))
+        lr *= scale
+        if cfg.method == "adam":
+            for g in opt.param_groups:
+                g["lr"] = lr
+            perm = torch.randperm(N, generator=gen).to(device)
+            for i in range(0, N, cfg.batch):
+                idx = perm[i:i + cfg.batch]
+                P = tn.unflatten(x, shapes)
+                e = (T[idx] - tn.forward(arch, P, U[idx])) * w
+                loss = (e * e).mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+        else:
+            def closure():
+                opt.zero_grad(set_to_none=True)
+                e = (T - tn.forward(arch, tn.unflatten(x, shapes), U)) * w
+                loss = (e * e).mean()
+                loss.backward()
+                return loss
+            opt.step(closure)
+        perf = mse(x, U, T)
+        vperf = mse(x, Uv, Tv) if val is not None else perf
+        now = time.perf_counter() - t0
+        if not math.isfinite(perf):
+            stopped = "diverged (non-finite training MSE)"
+            break
+        if vperf < best_v:
+            best, best_v, best_epoch, since, since_cut = x.detach().clone(), vperf, epoch, 0, 0
+        else:
+            since += 1
+            since_cut += 1
+            if since_cut >= cfg.plateau:
+                scale *= cfg.plateau_factor
+                since_cut = 0
+        history.append({"epoch": epoch, "perf": perf, "vperf": vperf, "lr": lr, "time_s": now})
+        if callback is not None:
+            callback(history[-1], x.detach())
+        if since >= cfg.patience:
+            stopped = "validation stop"
+            break
+        if cfg.max_time_s is not None and now >= cfg.max_time_s:
+            stopped = "maximum time elapsed"
+            break
+    return tn.TrainResult(flat=best.double().cpu().numpy(), epochs=epoch, stopped=stopped, best_epoch=best_epoch,
+                          wall_s=time.perf_counter() - t0, history=history)

@@ -1,0 +1,162 @@
+"""Arrays in, trained :class:`~margnet.nn.estimator.Estimator` out: scaling, delays, init, trainer.
+
+Data division is by scenario, as the dataset provides it (train / validation / test),
+not MATLAB's random ``dividerand``: the validation split drives early stopping, the
+test split is never seen here.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ..config import to_dict
+from ..errors import DataError, check_finite
+from .configs import FastConfig, LMConfig
+from .estimator import Estimator
+from .init import initialize
+from .models import Network, architecture, delay_embed
+from .scaling import MinMax
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a training run except the data and the seed.
+
+    ``arch``/``hidden``: network (hidden = neurons per hidden layer); ``trainer``: ``lm``
+    (MATLAB trainlm) or ``fast`` (Adam); ``init``: ``nguyen-widrow`` (MATLAB initnw) or
+    ``glorot``; ``scaling``/``remove_constant``: MATLAB's mapminmax / removeconstantrows.
+    """
+
+    arch: Literal["cfnn1", "cfnn2", "ftdnn"] = "cfnn2"
+    hidden: int = 34
+    trainer: Literal["fast", "lm"] = "fast"
+    init: Literal["nguyen-widrow", "glorot"] = "nguyen-widrow"
+    scaling: bool = True
+    remove_constant: bool = True
+    lm: LMConfig = field(default_factory=LMConfig)
+    fast: FastConfig = field(default_factory=FastConfig)
+
+    def __post_init__(self):
+        architecture(self.arch, self.hidden)  # validates both
+
+
+Split = tuple[np.ndarray, np.ndarray, np.ndarray | None]
+
+
+def _check_split(data, name: str) -> Split:
+    try:
+        X, Y, seg = data
+    except (TypeError, ValueError):
+        raise DataError(f"{name}: expected (X, Y, seg)") from None
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or X.shape[0] < 2:
+        raise DataError(f"{name}: need X (N, d) and Y (N, k) with N >= 2, got {X.shape} and {Y.shape}")
+    if seg is not None:
+        seg = np.asarray(seg)
+        if seg.shape != (X.shape[0],):
+            raise DataError(f"{name}: seg has shape {seg.shape}, expected ({X.shape[0]},)")
+    check_finite(f"{name} inputs", X)
+    check_finite(f"{name} targets", Y)
+    return X, Y, seg
+
+
+def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: str | None = None,
+        columns: list[str] | None = None, callback: Callable[[dict], None] | None = None,
+        dataset: dict | None = None) -> tuple[Estimator, object]:
+    """Train one network.
+
+    Parameters
+    ----------
+    train, val : ``(X, Y, seg)`` raw inputs (N, d), targets (N, 3, m/s^2), scenario ids
+        (or None); ``val`` drives early stopping and may be None
+    cfg : the run's :class:`TrainConfig`
+    seed : the only source of randomness (initial weights, mini-batch order)
+    spec, columns : channel spec and column names stored with the model
+    callback : called with ``{"epoch", "perf", "vperf", "val_r", "time_s", ...}`` per epoch
+    dataset : JSON-ready description of the data source, stored with the model
+
+    Returns
+    -------
+    (Estimator, TrainResult) : the best-validation model and the trainer's record
+    """
+    import torch
+
+    cfg = cfg or TrainConfig()
+    X, Y, seg = _check_split(train, "training split")
+    if val is not None:
+        Xv, Yv, segv = _check_split(val, "validation split")
+        if Xv.shape[1] != X.shape[1] or Yv.shape[1] != Y.shape[1]:
+            raise DataError(f"validation split has {Xv.shape[1]} inputs / {Yv.shape[1]} targets, "
+                            f"training split {X.shape[1]} / {Y.shape[1]}")
+    if columns is not None and len(columns) != X.shape[1]:
+        raise DataError(f"{len(columns)} column names for {X.shape[1]} input columns")
+    const = np.flatnonzero(Y.max(axis=0) == Y.min(axis=0))
+    if const.size:
+        raise DataError(f"training targets: column {int(const[0])} is constant, nothing to learn")
+    arch = architecture(cfg.arch, cfg.hidden)
+    s_in = MinMax.fit(X, cfg.scaling, cfg.remove_constant, "training inputs")
+    s_out = MinMax.fit(Y, cfg.scaling, False, "training targets")
+    U = delay_embed(s_in.apply(X), seg, arch.delays)
+    T = s_out.apply(Y)
+    tr = (U, T)
+    va = None
+    if val is not None:
+        Uv = delay_embed(s_in.apply(Xv), segv, arch.delays)
+        va = (Uv, s_out.apply(Yv))
+    net = Network(arch, U.shape[1], Y.shape[1])
+    initialize(net, np.stack([U.min(axis=0), U.max(axis=0)], axis=1), seed, cfg.init)
+    torch.manual_seed(int(seed))
+    probe = net.copy()
+
+    def on_epoch(rec: dict, x) -> None:
+        if callback is None:
+            return
+        out = dict(rec)
+        if va is not None:
+            probe.set_flat(x.detach().double().cpu().numpy())
+            from ..evaluate.metrics import pearson_r
+
+            pred = s_out.reverse(probe.forward(va[0]))
+            try:
+                out["val_r"] = pearson_r(Yv.ravel(order="F"), pred.ravel(order="F"), "validation r(A)")
+            except DataError:  # constant prediction early on: r undefined
+                out["val_r"] = float("nan")
+        callback(out)
+
+    t0 = time.perf_counter()
+    if cfg.trainer == "lm":
+        from .lm import train_lm
+
+        result = train_lm(net, s_out.gain, tr, va, cfg.lm, callback=on_epoch)
+    else:
+        from .fast import train_fast
+
+        result = train_fast(net, s_out.gain, tr, va, cfg.fast, seed=seed, callback=on_epoch)
+    net.set_flat(result.flat)
+    training = {
+        "trainer": cfg.trainer, "config": to_dict(cfg), "seed": int(seed), "epochs": int(result.epochs),
+        "best_epoch": int(result.best_epoch), "stopped": result.stopped,
+        "samples": {"train": int(X.shape[0]), "validation": int(Xv.shape[0]) if val is not None else 0},
+    }
+    meta = {"training": training}
+    if dataset is not None:
+        meta["dataset"] = dataset
+    est = Estimator(net, s_in, s_out, spec, columns, meta)
+    result.wall_s = time.perf_counter() - t0
+    return est, result
+
+
+def evaluate(est: Estimator, splits: dict[str, Split], dtype=np.float64) -> dict[str, dict[str, float]]:
+    """Pearson r (X, Y, Z, A) of ``est`` on each ``name -> (X, Y, seg)``."""
+    from ..evaluate.metrics import r_xyza
+
+    out = {}
+    for name, (X, Y, seg) in splits.items():
+        out[name] = r_xyza(Y, est.predict(X, seg, dtype=dtype), f"{name} split")
+    return out
