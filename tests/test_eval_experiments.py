@@ -1,0 +1,164 @@
+"""Experiment drivers end to end on a tiny simulated-analytic database (least-squares model).
+
+The networks of margnet.nn plug into the same tasks; ``arch="linear"`` (ordinary least
+squares, closed form) exercises the whole chain here in seconds: dataset -> tasks ->
+sweep cache -> aggregation -> results.json rows next to the paper's numbers.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from margnet.dataset import Dataset, DatasetConfig, build_dataset
+from margnet.errors import ConfigError
+from margnet.evaluate import experiments as ex
+from margnet.evaluate import metrics, report
+from margnet.evaluate.integration import WindowConfig
+from margnet.evaluate.sweep import SweepOptions
+from margnet.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
+from margnet.io.database import write_database
+from margnet.records import MargRecord, Scenario, TruthRecord
+
+EARTH_UT = np.array([0.0, 20.0, -43.0])
+OPTS = SweepOptions(no_dask=True, progress=False)
+
+
+def _scenario(name, seconds, rng, rate=1000.0):
+    """Sum-of-sines translation and attitude (closed form), noisy biased sensors."""
+    t = np.arange(int(round(seconds * rate))) / rate
+    w = 2 * np.pi * rng.uniform(0.1, 0.6, size=(3, 3))
+    amp, ph = rng.uniform(0.3, 2.0, size=(3, 3)), rng.uniform(0, 6.3, (3, 3))
+    arg = w[None] * t[:, None, None] + ph[None]
+    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
+    fr, ar, pr = 2 * np.pi * rng.uniform(0.1, 0.4, 3), np.array([0.4, 0.3, 1.5]), rng.uniform(0, 6.3, 3)
+    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
+    q = quat_from_euler(rpy)
+    gyr = euler_rates_to_body_rates(rpy, rpy_dot)
+    sf = quat_rotate_inv(q, acc - G_WORLD_MPS2)
+    mag = quat_rotate_inv(q, np.broadcast_to(EARTH_UT, (len(t), 3)))
+    truth = TruthRecord(t_s=t, pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=q, gyr_rads=gyr, sf_mps2=sf,
+                        mag_uT=mag, joints=np.hstack([pos, rpy]), rate_hz=rate)
+    marg = MargRecord(t_s=t, acc_mps2=sf + 0.05 * rng.normal(size=sf.shape) + 0.1,
+                      gyr_rads=gyr + 0.002 * rng.normal(size=gyr.shape), mag_uT=mag + 0.3 * rng.normal(size=mag.shape),
+                      rate_hz=rate, baro_m=pos[:, 2] + 0.1 * rng.normal(size=len(t)))
+    return Scenario(name=name, kind="eval-test", truth=truth, marg=marg, meta={})
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("exp")
+    rng = np.random.default_rng(5)
+    write_database(d / "db.h5", [_scenario(f"{i:03d}_eval", 8.0, rng) for i in range(10)], config={"test": True},
+                   seed=5, earth_field_uT=EARTH_UT)
+    build_dataset(d / "db.h5", d / "ds.h5", DatasetConfig(filters=["EKF", "GRD"]), seed=1)
+    return d
+
+
+@pytest.fixture(scope="module")
+def ecfg():
+    return ex.ExperimentConfig(repeats=2, windows=WindowConfig(horizons_s=(1.0, 2.0, 3.0), n_windows=20),
+                               figure_windows=1, figure_window_s=5.0, hidden_step=20)
+
+
+def test_tables_4_and_6(tiny, ecfg, paper_results):
+    ds_path = str(tiny / "ds.h5")
+    res = report.Results()
+    ex.run_table("table4", ds_path, paper_results, ecfg, tiny / "cache", OPTS, res, arch="linear")
+    ex.run_table("table6", ds_path, paper_results, ecfg, tiny / "cache", OPTS, res, arch="linear",
+                 t4_model=("linear", 18))
+    t4, t6 = res.tables["table4"], res.tables["table6"]
+    assert list(t4)[:3] == ["baseline:Acc", "baseline:GRDa", "baseline:EKFa"]  # BASELINES order; no VQF built
+    assert len(t4) == 3 + 16 + 4 and len(t6) == 1 + 8 + 2
+    # the baselines equal r computed through the other dataset path (arrays of the test split)
+    ds = Dataset.open(ds_path)
+    for b in ("EKFa", "GRDa", "Acc"):
+        X, Y, _ = ds.arrays(b, "test")
+        assert t4[f"baseline:{b}"]["mean"] == pytest.approx(metrics.r_xyza(Y, X))
+        assert t4[f"baseline:{b}"]["paper"] == {ax: paper_results["table4_cfnn1h18"]["baseline"][b][ax]
+                                                for ax in "XYZA"}
+    row = t4["applicable:AccGyrMag"]
+    assert row["n"] == 2 and row["dim"] == 9 and row["paper"]["A"] == 0.83
+    assert row["sd"] == {ax: 0.0 for ax in "XYZA"}  # least squares does not depend on the seed
+    # Table 6's first row reuses Table 4's task (cache) and carries Table 4's paper value
+    assert t6["best_table4:AccGyrMagGRDe"]["mean"] == t4["applicable:AccGyrMagGRDe"]["mean"]
+    md = report.r_table_markdown(res.rows_for_markdown("table6"))
+    assert md.count("\n") == 2 + 11 and "| AccGyrMagGRDeIMUf (LINEAR) | 16 |" in md
+
+
+def test_train_and_score_ols_identity(tiny):
+    # for least squares with an intercept, the training r per axis is the multiple correlation sqrt(R^2)
+    cfg = {"dataset": str(tiny / "ds.h5"), "spec": "AccGyrMag", "arch": "linear", "hidden": 0, "seed": 0,
+           "trainer": "fast", "trainer_config": {}}
+    out = ex.train_and_score(cfg)
+    X, Y, _ = Dataset.open(tiny / "ds.h5").arrays("AccGyrMag", "train")
+    A = np.hstack([X, np.ones((len(X), 1))])
+    res = Y - A @ np.linalg.pinv(A) @ Y
+    r2 = 1 - (res**2).sum(0) / ((Y - Y.mean(0)) ** 2).sum(0)
+    assert [out["r"]["train"][ax] for ax in "XYZ"] == pytest.approx(np.sqrt(r2), abs=1e-9)
+    assert out["parameters"] == 10 * 3 and out["stopped"] == "closed form"
+    # dropping input columns can only lower a least-squares fit on its own training split
+    for skipped in ("AccGyrMag-GX", "AccGyrMag-AZ", "AccGyrMag-MX-MY"):
+        fewer = ex.train_and_score(dict(cfg, spec=skipped))["r"]["train"]
+        assert all(fewer[ax] <= out["r"]["train"][ax] + 1e-12 for ax in "XYZ")
+    with pytest.raises(ConfigError, match="unknown arch"):
+        ex.train_and_score(dict(cfg, arch="rnn"))
+
+
+def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, tmp_path):
+    ds_path = str(tiny / "ds.h5")
+    res = report.Results(config={"test": 1}, seed=0)
+    pos = ex.run_position(ds_path, paper_results, ecfg, tiny / "cache", OPTS, res, arch="linear")
+    assert set(res.table7) == {"GRDa", "EKFa", "truth", "LINEAR"}
+    assert list(res.table7["LINEAR"]) == ["1s", "2s", "3s"]
+    # integrating the true target from the true state: only the scheme and decimation delay remain
+    assert max(res.table7["truth"]["3s"]["mean"]) < 0.2
+    assert res.table7["LINEAR"]["3s"]["sd"] == [0.0, 0.0, 0.0]
+    ds = Dataset.open(ds_path)
+    assert {w[0] for w in pos["windows"]} <= set(ds.split_names("validation"))
+    tr = pos["traces"][0]
+    assert len(tr["t_s"]) == 101 and set(tr["estimates"]) == {"LINEAR", "GRDa", "EKFa"}
+    assert tr["estimates"]["LINEAR"]["pos"][0] == pytest.approx(tr["truth"]["pos"][0])  # starts at the true state
+
+    chans = ex.run_channels(ds_path, ecfg, tiny / "cache", OPTS, res, arch="linear")
+    assert chans["channels"][0] == "all" and len(chans["channels"]) == 17
+    rows = res.tables["channels_LINEAR15"]
+    assert [rows[c]["mean"]["A"] for c in chans["channels"]] == chans["nets"]["LINEAR15"]["A"]
+    assert rows["MX"]["spec"] == "AccGyrMagGRDeIMUf-MX" and rows["MX"]["dim"] == 15
+
+    rate = ex.run_rate(str(tiny / "db.h5"), ds_path, ecfg, tiny / "cache", OPTS, res, divisors=(20, 10),
+                       arch="linear")
+    assert rate["rates_hz"] == [50.0, 100.0]
+    assert Dataset.open(tiny / "cache" / "rate_datasets" / "d020.h5").rate_hz == 50.0
+    assert not (tiny / "cache" / "rate_datasets" / "d010.h5").exists()  # the main dataset serves 100 Hz
+
+    curves = ex.run_neurons(ds_path, ecfg, tiny / "cache", OPTS, res, archs=("linear",))
+    assert curves["linear"]["hidden"] == [10, 30, 50]
+    assert set(curves["linear"]["r"]) == {"train", "validation", "test"}
+
+    p = res.write(tmp_path / "results.json", wall_s=3.0)
+    doc = json.loads(p.read_text())
+    report.validate_results(doc)
+    assert doc["table7"]["EKFa"]["1s"]["paper"] is None  # the paper has 5/10/15 s only
+    assert set(doc["tables"]) == {"channels_LINEAR15", "channels_LINEAR25", "rate", "neurons"}
+
+
+def test_position_on_dask_matches_in_process(tiny, ecfg, paper_results, tmp_path):
+    a, b = report.Results(), report.Results()
+    ex.run_position(str(tiny / "ds.h5"), paper_results, ecfg, tmp_path / "c1", OPTS, a, arch="linear")
+    ex.run_position(str(tiny / "ds.h5"), paper_results, ecfg, tmp_path / "c2",
+                    SweepOptions(n_workers=2, progress=False, dashboard_address=""), b, arch="linear")
+    assert a.table7 == b.table7
+
+
+def test_network_arch_needs_nn_api(tiny):
+    from margnet import nn
+
+    if hasattr(nn, "fit_estimator"):
+        pytest.skip("margnet.nn provides fit_estimator; covered by the nn-backed tests")
+    cfg = {"dataset": str(tiny / "ds.h5"), "spec": "Acc", "arch": "cfnn2", "hidden": 5, "seed": 0,
+           "trainer": "fast", "trainer_config": {}}
+    with pytest.raises(ConfigError, match="fit_estimator"):
+        ex.train_and_score(cfg)
