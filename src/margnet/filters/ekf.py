@@ -334,12 +334,17 @@ def ekf_batch(x, P, hE, gyr, acc, mag, use_mag, dt, qg, qb, ra2, rm2, out, bias_
 # --- Python side ---------------------------------------------------------------------------
 
 
-def earth_field_ref(q_wxyz, mag) -> np.ndarray:
-    """Unit Earth-field reference ``[0, |h_xy|, h_z]`` from one sample: ``h = R(q) m / |m|``."""
-    from .. import frames
+def earth_field_ref(acc, mag) -> np.ndarray:
+    """Unit Earth-field reference ``[0, cos(dip), -sin(dip)]`` (ENU) from one acc + mag sample.
 
-    hw = frames.quat_rotate(q_wxyz, np.asarray(mag, dtype=float) / np.linalg.norm(mag))
-    return np.array([0.0, math.hypot(hw[0], hw[1]), hw[2]])
+    The dip follows from the angle between the two measured vectors alone (``sin(dip) =
+    -a.m / |a||m|``), so it does not depend on the attitude estimate at that moment.
+    """
+    a = np.asarray(acc, dtype=float)
+    m = np.asarray(mag, dtype=float)
+    c = float(np.dot(a, m) / (np.linalg.norm(a) * np.linalg.norm(m)))
+    c = min(1.0, max(-1.0, c))
+    return np.array([0.0, math.sqrt(1.0 - c * c), c])
 
 
 def _init_state(cfg: EKFConfig, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -417,8 +422,8 @@ class EKFFilter:
             q0 = quat_from_acc_mag(a, m) if self.use_mag else quat_from_acc(a)
             self._x, self._P = _init_state(self.cfg, q0)
             self.initialized = True
-        if self.use_mag and not self._hE_set and valid_vec(m):
-            self._hE[:] = earth_field_ref(self._x[:4], m)
+        if self.use_mag and not self._hE_set and valid_vec(m) and valid_vec(a):
+            self._hE[:] = earth_field_ref(a, m)
             self._hE_set = True
         c = self.cfg
         ekf_step(self._x, self._P, self._hE, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2],
@@ -453,16 +458,16 @@ def run_ekf(gyr, acc, mag, rate_hz: float, cfg: EKFConfig | None = None, q0_wxyz
     x, P = _init_state(cfg, q0)
     hE = _mag_ref(cfg)
     if use_mag and hE is None:
-        j = first_init_index(magc[k:], None)  # first usable mag sample (acc not needed)
-        if j < 0:  # no usable magnetometer sample at all: the mag update never runs
+        # the field reference needs a sample with both acc and mag usable: run up to it without mag
+        j = first_init_index(acc[k:], magc[k:])
+        if j < 0:  # no such sample at all: the mag update never runs
             use_mag = False
-        elif j > 0:
-            # the field reference needs the attitude at that sample: run up to it without mag
-            ekf_batch(x, P, np.zeros(3), gyr[k:k + j], acc[k:k + j], magc, False, dt, cfg.gyro_noise**2,
-                      cfg.bias_noise**2, cfg.acc_noise**2, cfg.mag_noise**2, out[k:k + j], bias[k:k + j])
-            k += j
-        if use_mag:
-            hE = earth_field_ref(x[:4], magc[k])
+        else:
+            if j > 0:
+                ekf_batch(x, P, np.zeros(3), gyr[k:k + j], acc[k:k + j], magc, False, dt, cfg.gyro_noise**2,
+                          cfg.bias_noise**2, cfg.acc_noise**2, cfg.mag_noise**2, out[k:k + j], bias[k:k + j])
+                k += j
+            hE = earth_field_ref(acc[k], magc[k])
     if hE is None:
         hE = np.zeros(3)
     ekf_batch(x, P, hE, gyr[k:], acc[k:], magc[k:] if use_mag else magc, use_mag, dt, cfg.gyro_noise**2,

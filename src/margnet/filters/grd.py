@@ -211,7 +211,7 @@ class GRDFilter:
         self.cfg = cfg or GRDConfig()
         self.dt = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
         self.use_mag = bool(use_mag)
-        self._q = np.array([1.0, 0.0, 0.0, 0.0])
+        self._q = enu_to_nwu(np.array([1.0, 0.0, 0.0, 0.0]))  # outputs the ENU identity until initialised
         self.initialized = False
         if q0_wxyz is not None:
             self._q = enu_to_nwu(as_quat0(q0_wxyz))
