@@ -153,12 +153,16 @@ def test_position_on_dask_matches_in_process(tiny, ecfg, paper_results, tmp_path
     assert a.table7 == b.table7
 
 
-def test_network_arch_needs_nn_api(tiny):
-    from margnet import nn
-
-    if hasattr(nn, "fit_estimator"):
-        pytest.skip("margnet.nn provides fit_estimator; covered by the nn-backed tests")
-    cfg = {"dataset": str(tiny / "ds.h5"), "spec": "Acc", "arch": "cfnn2", "hidden": 5, "seed": 0,
-           "trainer": "fast", "trainer_config": {}}
-    with pytest.raises(ConfigError, match="fit_estimator"):
-        ex.train_and_score(cfg)
+def test_cfnn_task_through_nn_fit(tiny):
+    # a real (small, short) CFNN2 trained by margnet.nn's fast trainer inside the sweep task
+    cfg = {"dataset": str(tiny / "ds.h5"), "spec": "AccGyrMagGRDeIMUf", "arch": "cfnn2", "hidden": 6, "seed": 3,
+           "trainer": "fast", "trainer_config": {"epochs": 15, "batch": 128, "patience": 5}}
+    out = ex.train_and_score(cfg)
+    # cascade: every layer sees the 16 inputs and all previous layers (IW, LW, b)
+    assert out["parameters"] == (16 * 6 + 6) + (16 * 6 + 6 * 6 + 6) + (16 * 3 + 6 * 3 + 6 * 3 + 3)
+    assert 1 <= out["epochs"] <= 15 and out["stopped"]
+    assert out["r"]["train"]["A"] > 0.5  # it learned something on its own training split
+    again = ex.train_and_score(cfg)
+    assert again["r"] == out["r"]  # same seed, same network
+    with pytest.raises(ConfigError, match="epochs"):
+        ex.train_and_score(dict(cfg, trainer_config={"epochs": 0}))

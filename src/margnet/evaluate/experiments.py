@@ -125,17 +125,22 @@ class LinearModel:
 
 
 def _fit_network(ds, cfg: Mapping, data: Mapping) -> tuple[Any, dict]:
-    """Train a CFNN1 / CFNN2 / FTDNN through margnet.nn; returns (model with .predict, info)."""
-    try:
-        from .. import nn
-    except ImportError as e:  # pragma: no cover - nn is part of the package
-        raise ConfigError(f"margnet.nn is not available: {e}") from None
-    fit = getattr(nn, "fit_estimator", None)
-    if fit is None:
-        raise ConfigError("margnet.nn provides no fit_estimator(); only arch 'linear' can run")
-    est, info = fit(ds, spec=cfg["spec"], arch=cfg["arch"], hidden=int(cfg["hidden"]), trainer=cfg["trainer"],
-                    trainer_config=dict(cfg.get("trainer_config") or {}), seed=int(cfg["seed"]), data=data)
-    return est, dict(info)
+    """Train a CFNN1 / CFNN2 / FTDNN with :func:`margnet.nn.fit`; returns (Estimator, info).
+
+    ``cfg["trainer_config"]`` holds the keys of the chosen trainer's table
+    (:class:`margnet.nn.FastConfig` or :class:`margnet.nn.LMConfig`).
+    """
+    from .. import nn
+    from ..config import from_dict
+
+    trainer = cfg.get("trainer", "fast")
+    tcfg = from_dict(nn.TrainConfig, {"arch": cfg["arch"], "hidden": int(cfg["hidden"]), "trainer": trainer,
+                                      trainer: dict(cfg.get("trainer_config") or {})}, "train")
+    dataset = {"path": str(ds.path), "sha256_source_db": ds.attrs.get("source_db_sha256")}
+    est, result = nn.fit(data["train"], data["validation"], tcfg, seed=int(cfg["seed"]), spec=cfg["spec"],
+                         columns=ch.columns(cfg["spec"]), dataset=dataset)
+    return est, {"parameters": est.n_params, "epochs": result.epochs, "stopped": result.stopped,
+                 "best_epoch": result.best_epoch, "train_wall_s": result.wall_s}
 
 
 def _open_dataset(path: str):
@@ -184,7 +189,8 @@ def train_and_score(cfg: Mapping) -> dict:
             raise DataError(f"model {arch}/{spec}: predictions on {s} are not finite (N, 3)")
         r[s] = metrics.r_xyza(Y, preds[s], f"{arch} {spec} {s}")
     out = {"r": r, "parameters": int(info.get("parameters", 0)), "wall_s": wall,
-           "epochs": int(info.get("epochs", 0)), "stopped": str(info.get("stopped", ""))}
+           "epochs": int(info.get("epochs", 0)), "stopped": str(info.get("stopped", "")),
+           "best_epoch": int(info.get("best_epoch", 0))}
     if cfg.get("position") is not None or cfg.get("traces"):
         names = ds.split_names("validation")
         per_sc = _split_by_scenario(preds["validation"], data["validation"][2], names)
