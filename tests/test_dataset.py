@@ -89,12 +89,12 @@ def test_splits_partition_and_reproducible(lengths, seed):
 
 
 def test_splits_paper_scale_within_2_percent():
-    # 250 000 samples at 100 Hz in scenarios of 15-45 s (the database's range), many seeds
+    # the simulator's paper preset: 2500 s in 25 scenarios of 30-180 s (each 1-7 % of the data), at 100 Hz
     rng = np.random.default_rng(0)
     worst = 0.0
-    for seed in range(50):
-        lengths = rng.integers(1500, 4500, size=200)
-        lengths = lengths[np.cumsum(lengths) <= 250_000]
+    for seed in range(40):
+        d = np.clip(rng.uniform(30, 180, 25), 30, 180)
+        lengths = np.round(d * 2500 / d.sum() * 100).astype(int)
         names = [f"{i:03d}" for i in range(len(lengths))]
         s = assign_splits(names, lengths, seed=seed)
         n_of = dict(zip(names, lengths, strict=True))
@@ -103,12 +103,21 @@ def test_splits_paper_scale_within_2_percent():
     assert worst < 0.02
 
 
+def test_splits_keep_shuffled_order():
+    names = [f"{i:03d}" for i in range(30)]
+    s = assign_splits(names, [100 + 7 * i for i in range(30)], seed=11)
+    perm = [names[i] for i in np.random.default_rng(11).permutation(30)]
+    for v in s.values():  # each split lists its scenarios in the seeded random order
+        assert v == [x for x in perm if x in v]
+
+
 def test_splits_seed_changes_order_and_errors():
     names = [f"{i:03d}" for i in range(20)]
     a = assign_splits(names, [100] * 20, seed=1)
     b = assign_splits(names, [100] * 20, seed=2)
     assert a != b
     assert [len(a[k]) for k in ("train", "validation", "test")] == [14, 3, 3]
+    assert [len(v) for v in assign_splits(["a", "b", "c"], [100, 1, 1]).values()] == [1, 1, 1]
     with pytest.raises(DataError, match="at least 3 scenarios"):
         assign_splits(["a", "b"], [10, 10])
     with pytest.raises(ConfigError, match="sum to 1"):

@@ -103,14 +103,19 @@ class DatasetConfig:
 
 def assign_splits(names: Sequence[str], lengths: Sequence[int], fractions: SplitConfig | None = None,
                   seed: int = 0) -> dict[str, list[str]]:
-    """Split whole scenarios into train / validation / test by sample count.
+    """Split whole scenarios into train / validation / test with the wanted fractions of *samples*.
 
-    The scenarios are put in a random order (``numpy.random.default_rng(seed)``
-    permutation) and concatenated; the train/validation cut is placed at the scenario
-    boundary whose cumulative sample count is nearest to ``train`` x total, the
-    validation/test cut at the boundary nearest to ``(train + validation)`` x total,
-    each split keeping at least one scenario. A split's fraction is thus off by at most
-    one scenario's share (half a scenario for train and test). Lists keep the random order.
+    1. Shuffle: ``numpy.random.default_rng(seed).permutation``.
+    2. Greedy, in the shuffled order: each scenario goes to the split it overfills least
+       (sum of squared overshoots past the targets ``fraction x total``; ties to the
+       split with the largest deficit); the last scenarios go to still-empty splits.
+    3. Repair: steepest-descent moves of one scenario and swaps of two between splits
+       while they lower ``(max |fraction - target|, sum of squared deviations)``,
+       every split keeping at least one scenario.
+
+    Step 3 matters at paper scale, where 25 scenarios of 30-180 s make each one
+    1-7 % of the data: the greedy pass alone misses 2 % for a quarter of the seeds.
+    Lists keep the shuffled order, so the seed alone fixes the result.
     """
     fr = fractions or SplitConfig()
     names = list(names)
@@ -118,22 +123,68 @@ def assign_splits(names: Sequence[str], lengths: Sequence[int], fractions: Split
     lengths = np.asarray(lengths, dtype=np.int64)
     if lengths.shape != (n,) or (lengths <= 0).any():
         raise DataError("every scenario needs a positive sample count to be split")
-    if n < 3:
-        raise DataError(f"need at least 3 scenarios for train/validation/test splits, got {n}")
+    if n < len(SPLITS):
+        raise DataError(f"need at least {len(SPLITS)} scenarios for train/validation/test splits, got {n}")
     if len(set(names)) != n:
         raise DataError("scenario names must be unique")
     order = np.random.default_rng(seed).permutation(n)
-    cum = np.concatenate([[0], np.cumsum(lengths[order])])  # cum[k]: samples in the first k scenarios
-    total = cum[-1]
+    total = float(lengths.sum())
+    target = np.array([fr.train, fr.validation, fr.test]) * total
+    k = len(SPLITS)
+    cur = np.zeros(k)
+    where = np.full(n, -1)
+    for pos, i in enumerate(order):
+        empty = [s for s in range(k) if cur[s] == 0]
+        if n - pos <= len(empty):  # just enough scenarios left to give each empty split one
+            s = max(empty, key=lambda e: target[e] - cur[e])
+        else:
+            over = [np.sum(np.maximum(cur + lengths[i] * (np.arange(k) == s) - target, 0.0) ** 2) for s in range(k)]
+            s = min(range(k), key=lambda e: (over[e], -(target[e] - cur[e])))
+        where[i] = s
+        cur[s] += lengths[i]
 
-    def nearest(target: float, lo: int, hi: int) -> int:  # boundary k in [lo, hi]; first one on ties
-        ks = np.arange(lo, hi + 1)
-        return int(ks[np.argmin(np.abs(cum[ks] - target))])
+    def cost(c):
+        d = (c - target) / total
+        return (float(np.abs(d).max()), float(np.sum(d * d)))
 
-    c1 = nearest(fr.train * total, 1, n - 2)
-    c2 = nearest((fr.train + fr.validation) * total, c1 + 1, n - 1)
-    ordered = [names[i] for i in order]
-    return {"train": ordered[:c1], "validation": ordered[c1:c2], "test": ordered[c2:]}
+    best = cost(cur)
+    while True:
+        count = np.bincount(where, minlength=k)
+        cand = None  # (cost, moves as [(scenario, new split), ...])
+        for i in order:  # moves
+            a = where[i]
+            if count[a] == 1:
+                continue
+            for b in range(k):
+                if b != a:
+                    c = cur.copy()
+                    c[a] -= lengths[i]
+                    c[b] += lengths[i]
+                    cc = cost(c)
+                    if cc < (cand[0] if cand else best):
+                        cand = (cc, [(i, b)])
+        for a in range(k):  # swaps, vectorised over the pairs of two splits
+            for b in range(a + 1, k):
+                ia, ib = order[where[order] == a], order[where[order] == b]
+                delta = (lengths[ia][:, None] - lengths[ib][None, :]).astype(float)  # samples a gives to b
+                c = np.broadcast_to(cur, delta.shape + (k,)).copy()
+                c[..., a] -= delta
+                c[..., b] += delta
+                d = (c - target) / total
+                mx, sq = np.abs(d).max(axis=-1), np.sum(d * d, axis=-1)
+                j = np.lexsort((sq.ravel(), mx.ravel()))[0]
+                cc = (float(mx.ravel()[j]), float(sq.ravel()[j]))
+                if cc < (cand[0] if cand else best):
+                    u, v = np.unravel_index(j, delta.shape)
+                    cand = (cc, [(ia[u], b), (ib[v], a)])
+        if cand is None:
+            break
+        for i, b in cand[1]:
+            cur[where[i]] -= lengths[i]
+            cur[b] += lengths[i]
+            where[i] = b
+        best = cost(cur)
+    return {s: [names[i] for i in order if where[i] == j] for j, s in enumerate(SPLITS)}
 
 
 # --- per-scenario processing ---------------------------------------------------------
