@@ -56,9 +56,14 @@ def _load_mat(path: Path) -> dict:
         d = sio.loadmat(path, squeeze_me=True)
     except NotImplementedError:
         raise DataError("MATLAB v7.3 file: save it as v5 (-v7) or use the .hdf5 layout", path) from None
-    except (ValueError, OSError, TypeError) as e:
-        raise DataError(f"not a readable MATLAB file ({str(e).splitlines()[0][:120]})", path) from None
+    except Exception as e:  # scipy's parser raises many types (MatReadError, IndexError, ...) on damage
+        raise DataError(f"not a readable MATLAB file ({_first_line(e)})", path) from None
     return {k: v for k, v in d.items() if not k.startswith("__")}
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip().splitlines()
+    return (text[0][:120] if text else type(e).__name__)
 
 
 def _load_h5(path: Path) -> dict:
@@ -177,8 +182,8 @@ def read_reference_results(path: str | Path) -> dict:
         raise DataError("reference results not found", p)
     try:
         r = sio.loadmat(p, squeeze_me=True)
-    except (ValueError, OSError, TypeError, NotImplementedError) as e:
-        raise DataError(f"not a readable MATLAB file ({str(e).splitlines()[0][:120]})", p) from None
+    except Exception as e:  # see _load_mat
+        raise DataError(f"not a readable MATLAB file ({_first_line(e)})", p) from None
     try:
         names = r["param_names"]
         names = [str(names)] if isinstance(names, str) else [str(n) for n in np.atleast_1d(names)]
