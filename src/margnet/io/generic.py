@@ -269,7 +269,7 @@ def _check_units(rec: MargRecord, path, nm: dict[str, str], mag_magnitude: bool 
                             f"(cm given as m?)", path)
 
 
-def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotation_rad: float = 2.0):
+def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotation_rad: float = 1.0):
     """Ratio of the rotation the gyro reports to the rotation of the magnetic field direction.
 
     For a field fixed in the world the body-frame direction ``u = m / |m|`` moves as

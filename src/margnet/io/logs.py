@@ -1,0 +1,128 @@
+"""One entry point for real logs: pick the reader by extension and content.
+
+=========================  =====================================================
+``.bbl`` / ``.bfl`` (or     Betaflight binary blackbox, via orangebox (every log of
+content ``H Product:...``)  the file)
+``.csv`` with               blackbox_decode CSV (+ ``.headers.csv`` beside it)
+``loopIteration, time``
+``.mat``, or HDF5 with      BROAD trial (:mod:`margnet.io.broad`)
+``imu_acc``
+other ``.csv`` / HDF5       generic reader with the mapping (or its defaults)
+=========================  =====================================================
+
+A mapping file (TOML/JSON) holds the :class:`~margnet.io.generic.LogMapping` keys at top
+level and, optionally, a ``[betaflight]`` table of
+:class:`~margnet.io.betaflight.BetaflightConfig` keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from pathlib import Path
+
+from ..config import from_dict
+from ..errors import ConfigError, DataError
+from ..records import MargRecord
+from .betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
+from .generic import LogMapping, read_generic
+
+_H5 = (".h5", ".hdf5", ".hdf")
+
+
+def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
+    """Read a mapping file: generic keys at top level, Betaflight options under ``[betaflight]``."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"cannot read mapping file: {e.strerror}", p) from None
+    try:
+        data = json.loads(raw) if p.suffix.lower() == ".json" else tomllib.loads(raw.decode("utf-8"))
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
+    if not isinstance(data, dict):
+        raise ConfigError("mapping must be a table", p)
+    bf = data.pop("betaflight", {})
+    try:
+        return from_dict(LogMapping, data, "mapping"), from_dict(BetaflightConfig, bf, "mapping.betaflight")
+    except ConfigError as e:
+        raise ConfigError(str(e), p) from None
+
+
+def log_kind(path) -> str:
+    """``"betaflight-bbl"``, ``"betaflight-csv"``, ``"broad"``, ``"generic-csv"`` or ``"generic-hdf5"``."""
+    p = Path(path)
+    if not p.is_file():
+        raise DataError("log file not found", p)
+    suf = p.suffix.lower()
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(4096)
+    except OSError as e:
+        raise DataError(f"cannot read log ({e.strerror})", p) from None
+    if suf in (".bbl", ".bfl") or head.startswith(LOG_START):
+        return "betaflight-bbl"
+    if suf == ".mat":
+        return "broad"
+    if suf in _H5 or head.startswith(b"\x89HDF"):
+        from .h5 import h5_open
+
+        with h5_open(p, "log file") as f:
+            return "broad" if "imu_acc" in f or "imu_acc" in f.attrs else "generic-hdf5"
+    first = head.split(b"\n", 1)[0].decode("utf-8", "replace").lstrip("\ufeff")
+    return "betaflight-csv" if is_blackbox_csv(first) else "generic-csv"
+
+
+def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr")) -> list[MargRecord]:
+    """Every log in a file as SI / body-FLU records (several for a multi-log ``.bbl``).
+
+    Parameters
+    ----------
+    mapping : path-like, LogMapping, BetaflightConfig or (LogMapping, BetaflightConfig), optional
+        Column/unit mapping for generic logs, scale overrides for Betaflight logs.
+    required : tuple of str
+        Channels a caller needs (e.g. ``("acc", "gyr", "mag")``); a missing one raises DataError.
+    """
+    lm, bf = _resolve(mapping)
+    p = Path(path)
+    kind = log_kind(p)
+    if kind == "betaflight-bbl":
+        recs = read_betaflight_bbl(p, bf)
+    elif kind == "betaflight-csv":
+        recs = [read_betaflight_csv(p, bf)]
+    elif kind == "broad":
+        from .broad import read_broad
+
+        recs = [read_broad(p).marg]
+    else:
+        if kind == "generic-hdf5" and lm.format == "auto":
+            lm = dataclasses.replace(lm, format="hdf5")
+        return [read_generic(p, lm, required)]
+    for r in recs:
+        for ch, attr in (("mag", "mag_uT"), ("baro", "baro_m")):
+            if ch in required and getattr(r, attr) is None:
+                what = "magnetometer" if ch == "mag" else "barometer"
+                raise DataError(f"missing channel {ch!r}: the log has no {what}", r.source or p)
+    return recs
+
+
+def read_log(path, mapping=None, index: int = 1, required: tuple[str, ...] = ("acc", "gyr")) -> MargRecord:
+    """One log of a file (``index`` is 1-based among the usable logs); see :func:`read_logs`."""
+    recs = read_logs(path, mapping, required)
+    if not 1 <= index <= len(recs):
+        raise DataError(f"log index {index} out of range (the file holds {len(recs)} usable logs)", path)
+    return recs[index - 1]
+
+
+def _resolve(mapping) -> tuple[LogMapping, BetaflightConfig]:
+    if mapping is None:
+        return LogMapping(), BetaflightConfig()
+    if isinstance(mapping, LogMapping):
+        return mapping, BetaflightConfig()
+    if isinstance(mapping, BetaflightConfig):
+        return LogMapping(), mapping
+    if isinstance(mapping, tuple):
+        return mapping
+    return load_mapping(mapping)
