@@ -25,7 +25,7 @@ from margnet.dataset import (
 from margnet.errors import ConfigError, DataError
 from margnet.features import decimate, imuf
 from margnet.filters import run_filter
-from margnet.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate_inv, quat_to_euler
+from margnet.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate, quat_rotate_inv, quat_to_euler
 from margnet.io.database import write_database
 from margnet.records import MargRecord, Scenario, TruthRecord
 
@@ -303,6 +303,31 @@ def test_build_with_filters_and_config_file(tiny_db, tmp_path):
     assert X.shape[1] == 16 and np.isfinite(X).all() and np.isfinite(Y).all()
     # the cut nearest to 50 % is off by at most half the longest scenario (3.5 s of 14.5 s)
     assert abs(ds.n_samples("train") / ds.n_samples("all") - 0.5) <= 175 / 1450
+
+
+def test_end_to_end_from_the_simulator(tmp_path):
+    # a tiny database from the simulator's own API, then the full default build (100 Hz, EKF/GRD/VQF)
+    from margnet.sim.simulate import SimConfig, run_simulation
+
+    db = tmp_path / "sim.h5"
+    cfg = SimConfig(total_duration_s=8.0, duration_range_s=(2.0, 2.0), min_scenarios=4,
+                    classes=["random", "flip", "hover", "loop"])
+    run_simulation(cfg, 5, db, workers=1)
+    out = tmp_path / "ds.h5"
+    summary = build_dataset(db, out, seed=1)
+    ds = Dataset.open(out)
+    assert summary["samples"] == {"train": 400, "validation": 200, "test": 200}
+    assert ds.tokens == list(ch.TOKENS)  # every channel of the grammar is there
+    X, Y, seg = ds.arrays("AccGyrMagGRDeIMUf", "all")
+    assert X.shape == (800, 16) and np.isfinite(X).all() and np.isfinite(Y).all()
+    for name in ds.names:
+        sc = ds.scenario(name)
+        # the decimated accelerometer, rotated by the true attitude, minus gravity, is the decimated
+        # target up to the sensor model's noise and bias (block mean: same filter on both)
+        resid = quat_rotate(sc["quat_wxyz"], sc["Acc"]) + G_WORLD_MPS2 - sc["target"]
+        assert np.sqrt(np.mean(resid**2)) < 1.0, name
+        for f in ("EKF", "GRD", "VQF"):
+            np.testing.assert_allclose(np.linalg.norm(sc[f"{f}q"], axis=1), 1.0, atol=1e-9)
 
 
 def test_open_rejects_non_datasets(tiny_db, tmp_path):
