@@ -95,8 +95,11 @@ class BenchConfig:
     gravity_mps2: float = GRAVITY_MPS2
 
     def __post_init__(self):
-        if set(self.links) != set(JOINTS):
-            raise ConfigError(f"bench.links needs exactly the joints {', '.join(JOINTS)}")
+        unknown = sorted(set(self.links) - set(JOINTS))
+        if unknown:
+            raise ConfigError(f"bench.links: unknown joint {unknown[0]!r} (valid: {', '.join(JOINTS)})")
+        # a config may override some links only; the others keep their defaults
+        self.links = {**_default_links(), **self.links}
         for k, lk in self.links.items():
             if isinstance(lk, dict):  # tolerate plain mappings (e.g. built by hand)
                 self.links[k] = lk = LinkConfig(**lk)
