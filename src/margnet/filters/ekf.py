@@ -203,8 +203,8 @@ def ekf_step(x, P, hE, gx, gy, gz, ax, ay, az, mx, my, mz, use_mag, dt, qg, qb, 
         vz = 0.0
         gyr_ok = False
     hd = 0.5 * dt
-    # Phi = [[I + dt/2 Omega(v), -dt/2 Xi(q)], [0, I]]
-    for i in range(n):
+    # Phi = [[I + dt/2 Omega(v), -dt/2 Xi(q)], [0, I]]: only its top four rows are stored in F
+    for i in range(4):
         for j in range(n):
             F[i, j] = 1.0 if i == j else 0.0
     F[0, 1] = -hd * vx
@@ -238,20 +238,24 @@ def ekf_step(x, P, hE, gx, gy, gz, ax, ay, az, mx, my, mz, use_mag, dt, qg, qb, 
     x[1] = qx + hd * (w * vx - qz * vy + qy * vz)
     x[2] = qy + hd * (qz * vx + w * vy - qx * vz)
     x[3] = qz + hd * (-qy * vx + qx * vy + w * vz)
-    # P <- F P F^T + Sigma_Q
-    for i in range(n):
+    # P <- Phi P Phi^T + Sigma_Q, by blocks: the bias rows of Phi are [0, I], so only the rows
+    # 0..3 of Phi P (in T) are needed, P_bb is unchanged and P_qb' = (Phi P)_qb
+    for i in range(4):
         for j in range(n):
             s = 0.0
             for k in range(n):
                 s += F[i, k] * P[k, j]
             T[i, j] = s
-    for i in range(n):
-        for j in range(i, n):
+    for i in range(4):
+        for j in range(i, 4):
             s = 0.0
             for k in range(n):
                 s += T[i, k] * F[j, k]
             P[i, j] = s
             P[j, i] = s
+        for j in range(4, n):
+            P[i, j] = T[i, j]
+            P[j, i] = T[i, j]
     # Sigma_Q quaternion block: (dt/2)^2 sigma_g^2 Xi Xi^T at the prior attitude, where
     # Xi(q) Xi(q)^T = |q|^2 I - q q^T (the columns of Xi are orthogonal to q)
     cq = hd * hd * qg

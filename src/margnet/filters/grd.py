@@ -26,7 +26,6 @@ from .common import (
     as_quat0,
     check_gain,
     first_init_index,
-    nb_canonical_into,
     nb_finite3,
     nb_valid3,
     quat_from_acc,
@@ -160,14 +159,19 @@ def grd_step(q, gx, gy, gz, ax, ay, az, mx, my, mz, use_mag, beta, field_k, dt):
 
 @njit(cache=True)
 def _nwu_to_enu_into(q, out, i):
-    """``out[i] = canonical(Rz(90) (x) q)`` for an NWU state ``q``."""
+    """``out[i] = canonical(Rz(90) (x) q)`` for an NWU state ``q`` (no temporary: this runs per sample)."""
     c = math.sqrt(0.5)
-    t = np.empty(4)
-    t[0] = c * (q[0] - q[3])
-    t[1] = c * (q[1] - q[2])
-    t[2] = c * (q[2] + q[1])
-    t[3] = c * (q[3] + q[0])
-    nb_canonical_into(t, out, i)
+    w = c * (q[0] - q[3])
+    x = c * (q[1] - q[2])
+    y = c * (q[2] + q[1])
+    z = c * (q[3] + q[0])
+    s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        s = -s
+    out[i, 0] = w * s
+    out[i, 1] = x * s
+    out[i, 2] = y * s
+    out[i, 3] = z * s
 
 
 @njit(cache=True)
