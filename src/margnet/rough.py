@@ -33,8 +33,9 @@ Pipeline, all causal except the final trajectory smoothing:
    continuous Euler angles (2 pi unwrapped, and through pitch = +-90 deg by switching to
    the equivalent ``(roll + pi, pi - pitch, yaw + pi)``), low-passed zero-phase at
    ``smooth_hz`` (the bench cannot follow sensor vibration), then a quintic interpolating
-   spline evaluated at ``out_rate_hz`` (1 kHz, the simulator's rate) gives ``q_d`` and
-   consistent ``qd_d``, ``qdd_d`` (derivatives of the same spline).
+   spline (end slopes and curvatures from the data) evaluated at ``out_rate_hz`` (1 kHz,
+   the simulator's rate) gives ``q_d`` and consistent ``qd_d``, ``qdd_d`` (derivatives of
+   the same spline).
 """
 
 from __future__ import annotations
@@ -106,7 +107,10 @@ def _mahony_kernel(dt, gyr, acc_f, acc_ok, mag, use_mag, q0, kp, ki, spin_limit)
     out[0, 0], out[0, 1], out[0, 2], out[0, 3] = w, x, y, z
     ix = iy = iz = 0.0
     for i in range(1, n):
-        gx, gy, gz = gyr[i, 0], gyr[i, 1], gyr[i, 2]
+        # mean rate over the step (Betaflight integrates the gyro average since the last update)
+        gx = 0.5 * (gyr[i - 1, 0] + gyr[i, 0])
+        gy = 0.5 * (gyr[i - 1, 1] + gyr[i, 1])
+        gz = 0.5 * (gyr[i - 1, 2] + gyr[i, 2])
         # third row of R (body -> world): the world up axis seen in the body frame
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
@@ -261,6 +265,11 @@ def _continuous_euler_kernel(e):  # pragma: no cover - numba
             d = (r - out[i - 1, 0]) ** 2 + (p - out[i - 1, 1]) ** 2 + (y - out[i - 1, 2]) ** 2
             if d < best:
                 best, br, bp, by = d, r, p, y
+        if abs(np.cos(bp)) < 1e-7:
+            # gimbal lock: only yaw - roll (pitch +pi/2) or yaw + roll (-pi/2) is defined; keep roll
+            sgn = 1.0 if np.sin(bp) > 0 else -1.0
+            by += sgn * (out[i - 1, 0] - br)
+            br = out[i - 1, 0]
         out[i, 0], out[i, 1], out[i, 2] = br, bp, by
     return out
 
@@ -357,7 +366,14 @@ def to_trajectory(res: RoughResult, cfg: RoughConfig | None = None, name: str = 
     if 0 < cfg.smooth_hz < 0.45 * fs and q.shape[0] > 30:
         q = sosfiltfilt(butter(2, cfg.smooth_hz, fs=fs, output="sos"), q, axis=0)
     t = res.t_s
-    spl = make_interp_spline(t, q, k=5 if t.size > 5 else min(3, t.size - 1))
+    if t.size > 5:
+        # end conditions from the data's own slopes: the default (not-a-knot-like) quintic
+        # swings its second derivative over the last samples
+        d1 = np.gradient(q, t, axis=0, edge_order=2)
+        d2 = np.gradient(d1, t, axis=0, edge_order=2)
+        spl = make_interp_spline(t, q, k=5, bc_type=([(1, d1[0]), (2, d2[0])], [(1, d1[-1]), (2, d2[-1])]))
+    else:
+        spl = make_interp_spline(t, q, k=1)
     n = int(np.floor(t[-1] * cfg.out_rate_hz + 1e-9)) + 1
     tt = np.arange(n) / cfg.out_rate_hz
     meta = dict(res.meta)
