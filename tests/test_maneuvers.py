@@ -103,18 +103,24 @@ def test_flips_turn_2pi_and_recover():
     # after each flip the vertical velocity is back to ~0
     for s in flips:
         i = np.searchsorted(tr.t_s, s["t0_s"])
-        j = i + int((s["t_rot_s"] + 0.35 + 0.35 + 4 * 0.12) * tr.rate_hz) - 2
+        j = i + int(s["duration_s"] * tr.rate_hz) - 2
         if j < tr.n:
             assert abs(tr.qd_d[j, 2]) < 0.05
 
 
 def test_loops_turn_pitch_and_keep_thrust():
     tr = generate("loop", 40.0, 4)
-    loops = [s for s in tr.meta["segments"] if s["kind"] == "loop"]
-    assert loops
-    n_turns = sum(s["loops"] for s in loops if s["t0_s"] + 0.1 < tr.duration_s)
-    turned = (tr.q_d[0, 4] - tr.q_d[:, 4].min()) / (2 * np.pi)
-    assert turned > 0.9 and abs(turned - round(turned)) < 0.1 and round(turned) <= n_turns
+    segs = tr.meta["segments"]
+    done = 0
+    for i, s in enumerate(segs[:-1]):
+        if s["kind"] != "loop" or segs[i + 1]["t0_s"] >= tr.duration_s:
+            continue
+        # entry and exit are the same level flight, so pitch changes by exactly -2 pi per loop
+        i0, i1 = np.searchsorted(tr.t_s, [s["t0_s"], segs[i + 1]["t0_s"]])
+        assert tr.q_d[i1, 4] - tr.q_d[i0, 4] == pytest.approx(-2 * np.pi * s["loops"], abs=0.02)
+        assert s["centripetal_mps2"] >= 1.3 * G
+        done += 1
+    assert done >= 1
     q = quat_from_euler(tr.q_d[:, 3:])
     f = quat_rotate_inv(q, tr.qdd_d[:, :3] - G_WORLD_MPS2)
     assert f[:, 2].min() > 0.2 * G  # positive thrust even inverted at the top of the loop

@@ -215,6 +215,7 @@ class Generator:
             amax = self.amax * r.uniform(0.3, 1.0)
             rate = cfg.max_yaw_rate_rads * r.uniform(0.1, 1.0)
         m = max(int(np.ceil(dur / h)) - 6, 1)  # the spline spans (m + 6) h
+        h = min(h, dur / (m + 6))  # short segments get a finer knot grid instead of running long
         ctrl = self._walk(m, h, v_in, vmax, amax, vz_max=0.5 * vmax)
         yaw = self._yaw_walk(m, h, yaw_in, rate)
         return self._spline_seg("cruise", ctrl, h, v_in, yaw, yaw_in)
@@ -252,37 +253,46 @@ class Generator:
         return seg
 
     def flip(self, yaw_in, axis="roll"):
-        """360 deg flip about body x (roll) or y (pitch), entered and left at rest with a = 0."""
+        """360 deg flip about body x (roll) or y (pitch), entered and left at rest with a = 0.
+
+        Phases (septic edges of ``t_edge``): thrust boost (climb), thrust cut to
+        ``flip_thrust_g`` while the angle turns 2 pi, recovery burst. The burst amplitude
+        is solved so the vertical velocity ends at zero (it is linear in it); the burst
+        is lengthened while the amplitude would exceed 0.8 ``max_acc``.
+        """
         cfg, r, dt = self.cfg, self.rng, self.dt
         k = min(1.0, cfg.intensity)
         t_rot = r.uniform(*cfg.flip_duration_s) / max(k, 0.5)
         a_boost = r.uniform(0.6, 1.0) * G * k
-        t_boost, t_edge, t_arr = 0.35, 0.12, 0.35
+        t_boost, t_edge = 0.35, 0.12
         sign = r.choice([-1.0, 1.0])
-        total = t_boost + t_rot + t_arr + 4 * t_edge
-        n = int(round(total / dt))
-        t = np.arange(n) * dt
         t0 = t_boost + 2 * t_edge  # rotation start
-        ang = 2 * np.pi * sign * septic((t - t0) / t_rot)[0]
-
-        def plateau(a, b, edge):
-            return septic((t - a) / edge)[0] * (1 - septic((t - b) / edge)[0])
-
+        t1 = t0 + t_rot + t_edge  # recovery start
         T_min = cfg.flip_thrust_g * G
-        boost = plateau(0.0, t_boost, t_edge)
-        cut = plateau(t0 - t_edge, t0 + t_rot, t_edge)
-        arrest = plateau(t0 + t_rot + t_edge, t0 + t_rot + t_edge + t_arr, t_edge)
-        thrust0 = G + a_boost * boost - (G - T_min) * cut
-        c, s = np.cos(ang), np.sin(ang)
-        # body z in the heading frame: roll turns it in the y-z plane, pitch in x-z
-        if axis == "roll":
-            zb = np.column_stack([np.zeros(n), -s, c])
-        else:
-            zb = np.column_stack([s, np.zeros(n), c])
-        # solve the recovery amplitude so the vertical velocity returns to zero (linear in it)
-        az0 = thrust0 * zb[:, 2] - G
-        A = -np.trapezoid(az0, dx=dt) / np.trapezoid(arrest * zb[:, 2], dx=dt)
-        thrust = thrust0 + A * arrest
+
+        def profile(t_arr):
+            n = int(round((t1 + t_arr + t_edge) / dt))
+            t = np.arange(n) * dt
+
+            def plateau(a, b):
+                return septic((t - a) / t_edge)[0] * (1 - septic((t - b) / t_edge)[0])
+
+            ang = 2 * np.pi * sign * septic((t - t0) / t_rot)[0]
+            c, s = np.cos(ang), np.sin(ang)
+            # body z in the heading frame: roll turns it in the y-z plane, pitch in x-z
+            zb = np.column_stack([np.zeros(n), -s, c]) if axis == "roll" else np.column_stack([s, np.zeros(n), c])
+            thrust0 = G + a_boost * plateau(0.0, t_boost) - (G - T_min) * plateau(t0 - t_edge, t0 + t_rot)
+            arrest = plateau(t1, t1 + t_arr)
+            A = -np.trapezoid(thrust0 * zb[:, 2] - G, dx=dt) / np.trapezoid(arrest * zb[:, 2], dx=dt)
+            return n, ang, zb, thrust0 + A * arrest, A
+
+        t_arr = 0.35
+        n, ang, zb, thrust, A = profile(t_arr)
+        for _ in range(20):
+            if A <= 0.8 * self.amax:
+                break
+            t_arr *= 1.2 * A / (0.8 * self.amax)
+            n, ang, zb, thrust, A = profile(t_arr)
         acc_h = thrust[:, None] * zb
         acc_h[:, 2] -= G
         cy, sy = np.cos(yaw_in), np.sin(yaw_in)
@@ -294,6 +304,7 @@ class Generator:
         rp[:, 0 if axis == "roll" else 1] = ang
         return _Seg("flip", acc, vel, pos, np.full(n, yaw_in), rp,
                     info={"axis": axis, "sign": float(sign), "t_rot_s": float(t_rot), "recovery_mps2": float(A),
+                          "duration_s": float(n * dt),
                           "peak_rate_rads": float(2 * np.pi * 35 / 16 / t_rot)})
 
     def loop(self, speed, yaw_in, n_loops=1):

@@ -1,0 +1,195 @@
+"""Sensor model (eq. 3) and magnetic field: noise-off equality, noise densities, quantisation, disturbances."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.signal import welch
+
+from margnet.errors import ConfigError
+from margnet.frames import GRAVITY_MPS2, quat_to_matrix
+from margnet.records import Trajectory, TruthRecord
+from margnet.sim.magnetic import MagneticConfig, dipole_field, draw_disturbances, earth_field_enu, field_world
+from margnet.sim.sensors import SensorConfig, SensorErrors, draw_errors, measure, quantize
+from margnet.sim.simulate import SimConfig, Task, simulate_scenario
+
+RATE = 1000.0
+IDEAL = SimConfig(sensors=SensorConfig(ideal=True), magnetic=MagneticConfig(disturbed_share=0.0)).resolved()
+IDEAL = dataclasses.replace(IDEAL, bench=dataclasses.replace(IDEAL.bench, model_error=0.0))
+
+
+def _traj(q0, rate_vec, n=4000, kind="test"):
+    t = np.arange(n) / RATE
+    q0, v = np.asarray(q0, float), np.asarray(rate_vec, float)
+    return Trajectory(name="000_test", kind=kind, rate_hz=RATE, t_s=t, q_d=q0 + t[:, None] * v,
+                      qd_d=np.tile(v, (n, 1)), qdd_d=np.zeros((n, 6)))
+
+
+def _rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def test_noise_off_constant_velocity_equals_analytic():
+    """Level flight at constant velocity: f = (0, 0, g), w = 0, h = Rz(-yaw) h_E, exactly."""
+    yaw = 0.4
+    tr = _traj([1.0, 2.0, 3.0, 0.0, 0.0, yaw], [2.0, -1.0, 0.5, 0.0, 0.0, 0.0])
+    sc = simulate_scenario(Task(0, "000_test", "test", tr.duration_s, 1, tr), IDEAL)
+    n = tr.n
+    f_an = np.tile([0.0, 0.0, GRAVITY_MPS2], (n, 1))
+    c, s = np.cos(yaw), np.sin(yaw)
+    h_an = np.tile(np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ earth_field_enu(IDEAL.magnetic), (n, 1))
+    assert _rel(sc.marg.acc_mps2, f_an) <= 1e-9
+    assert np.abs(sc.marg.gyr_rads).max() <= 1e-9
+    assert _rel(sc.marg.mag_uT, h_an) <= 1e-9
+    np.testing.assert_allclose(sc.truth.pos_m, tr.q_d[:, :3], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(sc.marg.baro_m, tr.q_d[:, 2], rtol=1e-12)
+
+
+@pytest.mark.parametrize("axis", ["roll", "yaw"])
+def test_noise_off_pure_rotation_equals_analytic(axis):
+    """Constant-rate rotation about body x (roll) or world z (yaw) at 2 rad/s."""
+    w = 2.0
+    rates = [0, 0, 0, w, 0, 0] if axis == "roll" else [0, 0, 0, 0, 0, w]
+    tr = _traj([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], rates)
+    sc = simulate_scenario(Task(0, "000_test", "test", tr.duration_s, 2, tr), IDEAL)
+    a = w * tr.t_s
+    c, s = np.cos(a), np.sin(a)
+    hE = earth_field_enu(IDEAL.magnetic)
+    if axis == "roll":  # R = Rx(a): f = Rx^T g_up, h = Rx^T h_E
+        gyr = np.column_stack([np.full(tr.n, w), 0 * a, 0 * a])
+        f = GRAVITY_MPS2 * np.column_stack([0 * a, s, c])
+        h = np.column_stack([np.full(tr.n, hE[0]), c * hE[1] + s * hE[2], -s * hE[1] + c * hE[2]])
+    else:  # R = Rz(a)
+        gyr = np.column_stack([0 * a, 0 * a, np.full(tr.n, w)])
+        f = np.tile([0.0, 0.0, GRAVITY_MPS2], (tr.n, 1))
+        h = np.column_stack([c * hE[0] + s * hE[1], -s * hE[0] + c * hE[1], np.full(tr.n, hE[2])])
+    assert _rel(sc.marg.gyr_rads, gyr) <= 1e-9
+    assert _rel(sc.marg.acc_mps2, f) <= 1e-9
+    assert _rel(sc.marg.mag_uT, h) <= 1e-9
+
+
+def _static_truth(n=60000, rate=RATE):
+    t = np.arange(n) / rate
+    hE = earth_field_enu()
+    z = np.zeros((n, 3))
+    return TruthRecord(t_s=t, pos_m=z.copy(), vel_mps=z.copy(), acc_mps2=z.copy(),
+                       quat_wxyz=np.tile([1.0, 0, 0, 0], (n, 1)), gyr_rads=z.copy(),
+                       sf_mps2=np.tile([0, 0, GRAVITY_MPS2], (n, 1)), mag_uT=np.tile(hE, (n, 1)),
+                       joints=np.zeros((n, 6)), rate_hz=rate)
+
+
+def test_noise_density_matches_configuration():
+    """Welch one-sided PSD of the measured noise (incl. quantisation) is within 10 % of the configured density."""
+    cfg = SensorConfig(acc_vib_mps2=(0.0, 0.0), gyr_vib_dps=0.0, gyr_bias_rw_dps_rts=0.0, baro_drift_m_rts=0.0)
+    truth = _static_truth()
+    err = draw_errors(cfg, np.random.default_rng(3))
+    m = measure(truth, cfg, err, 7)
+    sig = cfg.noise_sigma(RATE)
+    want = {"gyr_rads": cfg.gyr_noise_dps_rthz * np.pi / 180, "acc_mps2": cfg.acc_noise_ug_rthz * 1e-6 * GRAVITY_MPS2,
+            "mag_uT": sig["mag_uT"] / np.sqrt(RATE / 2), "baro_m": sig["baro_m"] / np.sqrt(RATE / 2)}
+    got = {}
+    for key in want:
+        x = np.atleast_2d(getattr(m, key).T).T
+        x = x - x.mean(0)  # removes the (constant) bias, scale and misalignment terms of a static sensor
+        _, p = welch(x, fs=RATE, nperseg=4096, axis=0)
+        got[key] = np.sqrt(p[5:-5].mean(0))  # skip DC and the Nyquist edge
+        np.testing.assert_allclose(got[key], want[key], rtol=0.10, err_msg=key)
+
+
+def test_deterministic_part_of_eq3_and_ideal_switch():
+    cfg = SensorConfig(gyr_noise_dps_rthz=0, acc_noise_ug_rthz=0, mag_noise_uT=0, baro_noise_m=0, gyr_bias_rw_dps_rts=0,
+                       baro_drift_m_rts=0, acc_vib_mps2=(0.0, 0.0), gyr_vib_dps=0, gyr_lsb_dps=0, acc_lsb_g=0,
+                       mag_lsb_uT=0)
+    truth = _static_truth(n=100)
+    truth.gyr_rads[:] = [0.1, -0.2, 0.3]
+    err = draw_errors(cfg, np.random.default_rng(1))
+    m = measure(truth, cfg, err, 1)
+    np.testing.assert_allclose(m.gyr_rads, truth.gyr_rads @ err.gyr_T.T + err.gyr_bias_rads, rtol=1e-14)
+    np.testing.assert_allclose(m.acc_mps2, truth.sf_mps2 @ err.acc_T.T + err.acc_bias_mps2, rtol=1e-14)
+    np.testing.assert_allclose(m.mag_uT, (truth.mag_uT @ err.soft_iron.T + err.hard_iron_uT) @ err.mag_T.T
+                               + err.mag_bias_uT, rtol=1e-14)
+    np.testing.assert_allclose(err.soft_iron, err.soft_iron.T)
+    assert np.abs(np.diag(err.acc_T) - 1).max() <= 0.03 * 1.03 and np.abs(err.acc_bias_mps2).max() <= 0.1
+    ideal = measure(truth, SensorConfig(ideal=True), SensorErrors.ideal(), 1)
+    np.testing.assert_array_equal(ideal.acc_mps2, truth.sf_mps2)
+
+
+def test_quantisation_saturation_and_random_walk():
+    x = np.array([-1e9, -0.26, -0.24, 0.0, 0.26, 1e9])
+    np.testing.assert_array_equal(quantize(x, 0.5, 2.0), [-2.0, -0.5, -0.0, 0.0, 0.5, 2.0])
+    cfg = SensorConfig()
+    truth = _static_truth(n=2000)
+    truth.gyr_rads[:, 0] = np.radians(3000.0)  # beyond +-2000 deg/s
+    m = measure(truth, cfg, draw_errors(cfg, np.random.default_rng(0)), 0)
+    assert np.degrees(m.gyr_rads[:, 0]).max() == pytest.approx(2000.0)
+    lsb = np.radians(cfg.gyr_lsb_dps)
+    np.testing.assert_allclose(m.gyr_rads / lsb, np.round(m.gyr_rads / lsb), atol=1e-6)
+    # bias random walk: increments over a lag L have variance sigma_rw^2 L dt
+    rw = SensorConfig(gyr_noise_dps_rthz=0, gyr_lsb_dps=0, gyr_vib_dps=0, gyr_bias_rw_dps_rts=0.5)
+    m = measure(_static_truth(n=200000), rw, SensorErrors.ideal(), 5)
+    lag = 1000
+    d = m.gyr_rads[lag:] - m.gyr_rads[:-lag]
+    assert np.degrees(d.std()) == pytest.approx(0.5 * np.sqrt(lag / RATE), rel=0.1)
+
+
+def test_vibration_is_sensor_side_at_the_motor_frequency():
+    cfg = SensorConfig(acc_noise_ug_rthz=0.0, acc_vib_mps2=(2.0, 2.0), vib_freq_hz=(180.0, 180.0), vib_harmonic=0.0)
+    truth = _static_truth(n=20000)
+    err = draw_errors(cfg, np.random.default_rng(2))
+    m = measure(truth, cfg, err, 2)
+    f, p = welch(m.acc_mps2[:, 2] - m.acc_mps2[:, 2].mean(), fs=RATE, nperseg=2000)
+    assert f[np.argmax(p)] == pytest.approx(180.0, abs=1.0)
+    assert np.abs(truth.acc_mps2).max() == 0.0  # the rigid body does not vibrate
+
+
+def test_earth_field_and_dipoles_closed_form():
+    h = earth_field_enu(MagneticConfig())
+    assert np.linalg.norm(h) == pytest.approx(48.0)
+    assert np.degrees(np.arctan2(-h[2], np.hypot(h[0], h[1]))) == pytest.approx(63.0)
+    assert h[0] == pytest.approx(0.0) and h[1] > 0  # north, dipping down
+    m = np.array([0.0, 0.0, 10.0])
+    on_axis = dipole_field(np.array([[0.0, 0.0, 2.0]]), np.zeros(3), m)[0]
+    np.testing.assert_allclose(on_axis, [0, 0, 0.1 * 2 * 10 / 8])
+    equator = dipole_field(np.array([[2.0, 0.0, 0.0]]), np.zeros(3), m)[0]
+    np.testing.assert_allclose(equator, [0, 0, -0.1 * 10 / 8])
+
+
+def test_disturbances_peak_and_share():
+    cfg = MagneticConfig(disturbed_share=1.0, bursts_per_min=(0.0, 0.0), dipoles=(1, 1))
+    t = np.arange(5000) / RATE
+    path = np.column_stack([t, 0 * t, 0 * t])
+    for seed in range(5):
+        d = draw_disturbances(cfg, np.random.default_rng(seed), t, path)
+        assert d.active and len(d.dipole_pos_m) == 1
+        peak = np.linalg.norm(field_world(t, path, d, cfg) - earth_field_enu(cfg), axis=1).max()
+        assert cfg.dipole_peak_uT[0] * 0.99 <= peak  # at least the drawn peak at the closest path point
+    none = MagneticConfig(disturbed_share=0.0)
+    assert not draw_disturbances(none, np.random.default_rng(0), t, path).active
+    bursts = MagneticConfig(disturbed_share=1.0, dipoles=(0, 0), bursts_per_min=(600.0, 600.0))
+    d = draw_disturbances(bursts, np.random.default_rng(1), t, path)
+    h = field_world(t, path, d, bursts) - earth_field_enu(bursts)
+    assert len(d.burst_t0_s) > 10 and np.linalg.norm(h, axis=1).max() > 5.0
+    assert np.abs(h[0]).max() < 25.0  # Hann envelopes start from zero
+
+
+def test_bad_sensor_and_magnetic_configs():
+    with pytest.raises(ConfigError, match="gyr_noise_dps_rthz"):
+        SensorConfig(gyr_noise_dps_rthz=-1.0)
+    with pytest.raises(ConfigError, match="vib_freq_hz"):
+        SensorConfig(vib_freq_hz=(300.0, 100.0))
+    with pytest.raises(ConfigError, match="disturbed_share"):
+        MagneticConfig(disturbed_share=2.0)
+    with pytest.raises(ConfigError, match="inclination"):
+        MagneticConfig(inclination_deg=120.0)
+
+
+def test_truth_coherent_with_bench_state():
+    sc = simulate_scenario(Task(0, "000_random", "random", 6.0, 9), SimConfig().resolved())
+    R = quat_to_matrix(sc.truth.quat_wxyz)
+    f = np.einsum("nji,nj->ni", R, sc.truth.acc_mps2 - np.array([0, 0, -GRAVITY_MPS2]))
+    np.testing.assert_allclose(f, sc.truth.sf_mps2, atol=1e-10)
+    np.testing.assert_allclose(np.gradient(sc.truth.pos_m, axis=0) * RATE, sc.truth.vel_mps, atol=2e-3)
+    np.testing.assert_allclose(np.gradient(sc.truth.vel_mps, axis=0)[1:-1] * RATE, sc.truth.acc_mps2[1:-1], atol=0.05)
+    assert sc.meta["tracking_rms"]["max_pos_m"] < 1e-4
