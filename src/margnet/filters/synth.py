@@ -30,8 +30,11 @@ def _smooth(rng, n, rate_hz, amp, n_sines=4, f_max=0.5):
 def synthetic_marg(n: int, rate_hz: float = 100.0, seed: int = 0, *, rate_amp_rads: float = 1.5,
                    acc_amp_mps2: float = 0.5, gyr_noise: float = 0.005, acc_noise: float = 0.05,
                    mag_noise: float = 0.3, gyr_bias=(0.0, 0.0, 0.0), field_uT=EARTH_FIELD_UT,
-                   q0_wxyz=None) -> tuple[MargRecord, np.ndarray, np.ndarray]:
+                   q0_wxyz=None, quiet_start_s: float = 0.0) -> tuple[MargRecord, np.ndarray, np.ndarray]:
     """A random rotating/accelerating MARG sequence.
+
+    ``quiet_start_s`` ramps rate and acceleration up from zero over that time (a start at
+    rest, so the filters' initialisation from the first sample is exact up to noise).
 
     Returns
     -------
@@ -41,6 +44,10 @@ def synthetic_marg(n: int, rate_hz: float = 100.0, seed: int = 0, *, rate_amp_ra
     dt = 1.0 / rate_hz
     w = _smooth(rng, n, rate_hz, rate_amp_rads)
     a_ext = _smooth(rng, n, rate_hz, acc_amp_mps2, f_max=1.0)
+    if quiet_start_s > 0:
+        ramp = np.clip(np.arange(n) / rate_hz / quiet_start_s, 0.0, 1.0)[:, None] ** 2
+        w *= ramp
+        a_ext *= ramp
     q = np.empty((n, 4))
     q[0] = frames.quat_canonical(frames.quat_from_euler(rng.uniform(-0.5, 0.5, 3)) if q0_wxyz is None
                                  else np.asarray(q0_wxyz, dtype=float))
