@@ -26,6 +26,7 @@ from margnet.io.trajectory import read_trajectories, write_trajectories
 from margnet.records import MargRecord
 from margnet.rough import (
     RoughConfig,
+    compare_positions,
     complementary,
     continuous_euler,
     highpass2,
@@ -34,6 +35,7 @@ from margnet.rough import (
     mahony_attitude,
     rough_estimate,
     to_trajectory,
+    yaw_offset,
 )
 
 
@@ -124,7 +126,7 @@ def test_complementary_pair_sums_to_identity(seed, fc):
 
 def test_z_complementary_with_barometer(motion):
     tr, _ = motion
-    m = marg_from_truth(tr, baro_noise_m=0.3, seed=7)
+    m = marg_from_truth(tr, noise=1.0, baro_noise_m=0.3, seed=7)
     res = rough_estimate(m)
     assert res.meta["z_mode"] == "baro-complementary"
     err = res.pos_m[:, 2] - tr["pos_m"][:, 2]
@@ -243,9 +245,7 @@ def test_rough_on_broad_translation_trial(broad_dir):
     assert res.meta["z_mode"] == "highpass"
     ok = np.all(np.isfinite(trial.opt_quat), axis=1)
     # align the magnetic-north world of the estimate with the optical ENU frame by the mean yaw offset
-    d = quat_to_euler(quat_mul(trial.opt_quat[ok], res.quat_wxyz[ok] * [1, -1, -1, -1]))[:, 2]
-    yaw = np.angle(np.mean(np.exp(1j * d)))
-    qz = quat_from_euler([0.0, 0.0, yaw])
+    qz = quat_from_euler([0.0, 0.0, yaw_offset(res.quat_wxyz, trial.opt_quat)])
     err = np.rad2deg(quat_angle(quat_mul(qz, res.quat_wxyz[ok]), trial.opt_quat[ok]))
     assert err[trial.movement[ok]].mean() < 2.0
     t = trial.marg.t_s
@@ -260,3 +260,24 @@ def test_rough_on_broad_translation_trial(broad_dir):
     assert np.corrcoef(res.pos_m[sel, 2], zh[sel])[0, 1] > 0.85
     b, a = butter(1, 0.03, "high", fs=trial.rate_hz)
     np.testing.assert_allclose(zh, lfilter(b, a, lfilter(b, a, z)))
+
+
+def test_compare_positions_and_yaw_offset():
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((300, 3))
+    c = compare_positions(a, a)
+    assert c["n"] == 300 and all(v == pytest.approx(1.0) for v in c["r"].values())
+    b = a.copy()
+    b[:, 1] *= -1
+    b[5] = np.nan
+    c = compare_positions(a, b + [0.5, 0, 0], mask=np.arange(300) >= 10)
+    assert c["n"] == 290 and c["r"]["Y"] == pytest.approx(-1.0) and c["rms_m"]["X"] == pytest.approx(0.5)
+    q = quat_from_euler(rng.uniform(-1, 1, (50, 3)))
+    q_ref = quat_mul(quat_from_euler([0.0, 0.0, 0.7]), q)
+    q_ref[3] = np.nan
+    assert yaw_offset(q, q_ref) == pytest.approx(0.7, abs=1e-9)
+
+
+def test_later_real_commands_fail_in_one_line(capsys):
+    assert main(["validate", "--help"]) == 2
+    assert "not implemented yet" in capsys.readouterr().err

@@ -28,7 +28,8 @@ Pipeline, all causal except the final trajectory smoothing:
 4. **Z**: with a barometer, ``z = LP(baro) + HP(z_acc)`` with complementary first-order
    filters at ``z_hz`` = 2 Hz (they sum to one exactly) and ``z_acc`` the X/Y-style
    high-passed double integral of the vertical acceleration; without a barometer (e.g.
-   BROAD) ``z = z_acc``, the same high-pass approach as X and Y.
+   BROAD) ``z = z_acc``, the same high-pass approach as X and Y. The barometric altitude
+   is taken relative to its mean over the first ``init_s`` seconds.
 5. **Trajectory** (:func:`to_trajectory`): ``q_d = [x, y, z, roll, pitch, yaw]`` with
    continuous Euler angles (2 pi unwrapped, and through pitch = +-90 deg by switching to
    the equivalent ``(roll + pi, pi - pitch, yaw + pi)``), low-passed zero-phase at
@@ -344,7 +345,8 @@ def rough_estimate(marg: MargRecord, cfg: RoughConfig | None = None) -> RoughRes
     p = hp_integrate(v, fs, cfg.hp_hz)
     use_baro = bool(cfg.use_baro and m.baro_m is not None)
     if use_baro:
-        baro = np.asarray(m.baro_m, dtype=float) - float(m.baro_m[0])
+        # reference altitude: mean over the initial window, not one (noisy) sample
+        baro = np.asarray(m.baro_m, dtype=float) - float(np.mean(m.baro_m[:n0]))
         p[:, 2] = complementary(baro, p[:, 2], fs, cfg.z_hz)
         # d/dt of the same complementary estimate (LTI filters commute with d/dt)
         v[:, 2] = complementary(np.gradient(baro, t), v[:, 2], fs, cfg.z_hz)
@@ -388,3 +390,38 @@ def rough_trajectory(marg: MargRecord, cfg: RoughConfig | None = None, name: str
     res = rough_estimate(marg, cfg)
     return to_trajectory(res, cfg, name), res
 
+
+
+# --- comparison helpers (Fig. 7, validation on BROAD) -----------------------------------
+def yaw_offset(quat_est, quat_ref) -> float:
+    """Mean heading offset (rad) taking estimated world axes to the reference's, over finite samples.
+
+    The rough estimate's world has +y at magnetic north (or the initial heading without a
+    magnetometer); an optical reference has its own; positions are compared after
+    rotating the estimate by this offset about z.
+    """
+    from .frames import quat_conj, quat_mul
+
+    ok = np.all(np.isfinite(quat_ref), axis=1) & np.all(np.isfinite(quat_est), axis=1)
+    d = quat_to_euler(quat_mul(quat_ref[ok], quat_conj(quat_est[ok])))[:, 2]
+    return float(np.angle(np.mean(np.exp(1j * d))))
+
+
+def compare_positions(pos_a, pos_b, mask=None) -> dict:
+    """Pearson r per axis and over the three axes concatenated (A), RMS difference (m), sample count.
+
+    ``mask`` (bool, (N,)) selects samples; rows with NaN in either input are dropped.
+    """
+    a = np.asarray(pos_a, dtype=float)
+    b = np.asarray(pos_b, dtype=float)
+    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+    if mask is not None:
+        ok &= np.asarray(mask, dtype=bool)
+    a, b = a[ok], b[ok]
+    out = {"r": {}, "rms_m": {}, "n": int(ok.sum())}
+    for k, ax in enumerate("XYZ"):
+        out["r"][ax] = float(np.corrcoef(a[:, k], b[:, k])[0, 1])
+        out["rms_m"][ax] = float(np.sqrt(np.mean((a[:, k] - b[:, k]) ** 2)))
+    out["r"]["A"] = float(np.corrcoef(a.ravel(), b.ravel())[0, 1])
+    out["rms_m"]["A"] = float(np.sqrt(np.mean((a - b) ** 2)))
+    return out
