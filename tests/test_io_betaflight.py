@@ -314,3 +314,17 @@ def test_axes_agree_with_betaflight_imu(tmp_path):
     np.testing.assert_allclose(np.mod(heading + yaw - 90 + 180, 360) - 180, 0, atol=0.05)
     # the field the test used points north-and-down in ENU, as the Earth's does in Europe
     assert H_EARTH_UT[1] > 0 > H_EARTH_UT[2]
+
+
+def test_cli_rough_on_multi_log_bbl(tmp_path, marg, capsys):
+    from margnet.cli import main
+    from margnet.io.trajectory import read_trajectories
+
+    p = tmp_path / "flight.bbl"
+    p.write_bytes(encode_bbl(BBL_FIELDS, bbl_rows(marg), HEADERS) + encode_bbl(BBL_FIELDS, bbl_rows(marg)[:3000],
+                                                                             HEADERS))
+    assert main(["rough", str(p), "--out", str(tmp_path / "t.h5")]) == 0
+    trs = read_trajectories(tmp_path / "t.h5")
+    assert [t.name for t in trs] == ["flight_01", "flight_02"]
+    assert trs[0].meta["z_mode"] == "baro-complementary" and trs[0].meta["log_kind"] == "betaflight-bbl"
+    assert trs[1].n == 3000 and "z: baro-complementary, mag: yes" in capsys.readouterr().out

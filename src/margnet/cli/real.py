@@ -62,9 +62,9 @@ def rough(log, out, mapping, config_path, name, json_path):
     maps = load_mapping(mapping) if mapping else None
     kind = log_kind(log)
     with progress() as pb:
-        task = pb.add_task("reading log", total=None, info=Path(log).name)
-        recs = read_logs(log, maps)
-        pb.update(task, total=1, completed=1)
+        task = pb.add_task("reading log", total=1000, info=Path(log).name)
+        recs = read_logs(log, maps, on_progress=lambda f: pb.update(task, completed=int(1000 * f)))
+        pb.update(task, completed=1000)
         stem = name or Path(log).stem
         trajs, summary = [], []
         task = pb.add_task("rough estimate", total=len(recs), info="")

@@ -51,7 +51,7 @@ import numpy as np
 from ..errors import DataError
 from ..frames import GRAVITY_MPS2
 from ..records import MargRecord
-from .generic import _check_finite, axes_matrix, check_marg
+from .generic import axes_matrix, check_columns_finite, check_marg
 
 #: first header line of every blackbox log (also the separator between logs of one file)
 LOG_START = b"H Product:Blackbox flight data recorder by Nicholas Sherlock"
@@ -172,7 +172,7 @@ def _to_record(cols: dict[str, tuple[np.ndarray, str]], headers: dict, cfg: Beta
             raise DataError(f"missing column {req!r} (is the accelerometer / gyro logged? "
                             f"fields: {', '.join(list(cols)[:10])})", path)
     for name, (v, _u) in cols.items():
-        _check_finite(name, v, path)
+        check_columns_finite(name, v, path)
     t_raw, t_unit = cols["time"]
     tf = {"": 1e-6, "us": 1e-6, "ms": 1e-3, "s": 1.0}.get(t_unit.lower())
     if tf is None:

@@ -182,7 +182,7 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
     t = np.asarray(rec.t_s, dtype=float)
     if t.ndim != 1 or t.size < min_samples:
         raise DataError(f"{nm['time']}: only {t.size} samples (need at least {min_samples})", path)
-    _check_finite(nm["time"], t, path)
+    check_columns_finite(nm["time"], t, path)
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
@@ -206,12 +206,13 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
         want = (t.size, 3) if key != "baro" else (t.size,)
         if a.shape != want:
             raise DataError(f"{nm[key]}: shape {a.shape}, expected {want}", path)
-        _check_finite(nm[key], a, path)
+        check_columns_finite(nm[key], a, path)
     if check_units:
         _check_units(rec, path, nm, mag_magnitude)
 
 
-def _check_finite(name: str, a: np.ndarray, path) -> None:
+def check_columns_finite(name: str, a: np.ndarray, path) -> None:
+    """DataError naming the column (``name`` = ``"a,b,c"`` for a vector) of the first NaN/inf in ``a``."""
     bad = ~np.isfinite(a)
     if bad.any():
         idx = np.argwhere(bad)[0]
@@ -330,7 +331,7 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
         raise DataError(f"missing time column {names.get('time', 'ts')!r} (or set rate_hz in the mapping)", p)
     for ch, a in raw.items():
         # before the axes matrix mixes components (NaN * 0 is NaN) so the message names the column
-        _check_finite(names[ch], a, p)
+        check_columns_finite(names[ch], a, p)
     C_all = axes_matrix(m.axes, "axes", p)
     si: dict[str, np.ndarray] = {}
     for ch in ("acc", "gyr", "mag", "baro"):

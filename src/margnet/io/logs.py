@@ -75,7 +75,7 @@ def log_kind(path) -> str:
     return "betaflight-csv" if is_blackbox_csv(first) else "generic-csv"
 
 
-def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr")) -> list[MargRecord]:
+def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on_progress=None) -> list[MargRecord]:
     """Every log in a file as SI / body-FLU records (several for a multi-log ``.bbl``).
 
     Parameters
@@ -84,12 +84,14 @@ def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr")) ->
         Column/unit mapping for generic logs, scale overrides for Betaflight logs.
     required : tuple of str
         Channels a caller needs (e.g. ``("acc", "gyr", "mag")``); a missing one raises DataError.
+    on_progress : callable, optional
+        ``f(fraction)`` while a binary blackbox log decodes (the slow case).
     """
     lm, bf = _resolve(mapping)
     p = Path(path)
     kind = log_kind(p)
     if kind == "betaflight-bbl":
-        recs = read_betaflight_bbl(p, bf)
+        recs = read_betaflight_bbl(p, bf, on_progress=on_progress)
     elif kind == "betaflight-csv":
         recs = [read_betaflight_csv(p, bf)]
     elif kind == "broad":
