@@ -13,7 +13,8 @@ Pipeline, all causal except the final trajectory smoothing:
    Betaflight's ``dcm_kp`` = 2500 and ``dcm_ki`` = 0 (/10000). Instead of Betaflight's
    10x gain for the first 20 s the filter starts from the attitude of the mean
    accelerometer / magnetometer reading over the first ``init_s`` seconds (TRIAD; yaw = 0
-   without a magnetometer). Quaternion update: exact exponential of the corrected rate.
+   without a magnetometer). Quaternion update: exact exponential of the corrected mean
+   rate over the step (gyro averaged over its two ends).
    When that window is at rest (gyro std below ``rest_gyro_std_rads``) its mean gyro is
    subtracted as bias (``gyro_calib``), as Betaflight's gyro calibration at boot does
    before logging; for a Betaflight log the residual is ~0 and the step changes nothing.
