@@ -164,7 +164,9 @@ def test_disturbances_peak_and_share():
         d = draw_disturbances(cfg, np.random.default_rng(seed), t, path)
         assert d.active and len(d.dipole_pos_m) == 1
         peak = np.linalg.norm(field_world(t, path, d, cfg) - earth_field_enu(cfg), axis=1).max()
-        assert cfg.dipole_peak_uT[0] * 0.99 <= peak  # at least the drawn peak at the closest path point
+        # the drawn peak is the field at the closest approach; elsewhere the distance is larger, so
+        # |h| <= 0.2 |m| / d^3 = 2 peak / sqrt(1 + 3 cos^2 alpha) <= 2 peak
+        assert cfg.dipole_peak_uT[0] * 0.99 <= peak <= cfg.dipole_peak_uT[1] * 2.0
     none = MagneticConfig(disturbed_share=0.0)
     assert not draw_disturbances(none, np.random.default_rng(0), t, path).active
     bursts = MagneticConfig(disturbed_share=1.0, dipoles=(0, 0), bursts_per_min=(600.0, 600.0))

@@ -10,7 +10,7 @@ low-altitude flight:
 
 * **dipoles** near the path (steel structures, cables, magnets): point dipoles placed at
   a random distance ``d`` from a random point of the trajectory, with moments sized so
-  the field at that closest point is the drawn peak,
+  the field at the path's closest approach is the drawn peak,
   ``h = (mu0 / 4 pi) (3 r_hat (m . r_hat) - m) / |r|^3`` (``mu0 / 4 pi = 0.1 uT m / (A m^2)``);
 * **bursts**: transient uniform fields (e.g. a passing vehicle, current surges) with a
   Hann envelope, random direction, amplitude and duration.
@@ -113,16 +113,20 @@ def draw_disturbances(cfg: MagneticConfig, rng: np.random.Generator, t_s, path_m
         return Disturbances.none()
     n_dip = int(rng.integers(cfg.dipoles[0], cfg.dipoles[1] + 1))
     pos, mom = np.zeros((n_dip, 3)), np.zeros((n_dip, 3))
+    coarse = path_m[:: max(1, len(path_m) // 20000)]
     for k in range(n_dip):
-        p = path_m[int(rng.integers(0, len(path_m)))]
-        d = rng.uniform(*cfg.dipole_distance_m)
-        off = _unit(rng)
+        src = path_m[int(rng.integers(0, len(path_m)))] + rng.uniform(*cfg.dipole_distance_m) * _unit(rng)
         mdir = _unit(rng)
-        # field magnitude at the closest point: 0.1 |m| / d^3 sqrt(1 + 3 cos^2 alpha), alpha = angle(m, -off)
-        cosa = float(np.dot(mdir, off))
+        # size the moment at the path's true closest approach (the path may come back nearer
+        # than the point it was placed from), so the drawn peak is the peak the sensor sees:
+        # |h| = 0.1 |m| / d^3 sqrt(1 + 3 cos^2 alpha), alpha = angle(m, r)
+        r = coarse - src
+        d_all = np.linalg.norm(r, axis=1)
+        i = int(np.argmin(d_all))
+        d = max(float(d_all[i]), 1e-3)
+        cosa = float(np.dot(mdir, r[i] / d))
         peak = rng.uniform(*cfg.dipole_peak_uT)
-        mag = peak * d**3 / (MU0_4PI_UT * np.sqrt(1 + 3 * cosa**2))
-        pos[k], mom[k] = p + d * off, mag * mdir
+        pos[k], mom[k] = src, peak * d**3 / (MU0_4PI_UT * np.sqrt(1 + 3 * cosa**2)) * mdir
     dur_total = float(t_s[-1] - t_s[0])
     n_b = int(rng.poisson(rng.uniform(*cfg.bursts_per_min) * dur_total / 60.0))
     t0 = rng.uniform(t_s[0], t_s[-1], size=n_b)
