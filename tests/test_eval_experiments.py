@@ -142,7 +142,7 @@ def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, t
     doc = json.loads(p.read_text())
     report.validate_results(doc)
     assert doc["table7"]["EKFa"]["1s"]["paper"] is None  # the paper has 5/10/15 s only
-    assert set(doc["tables"]) == {"channels_LINEAR15", "channels_LINEAR25", "rate", "neurons"}
+    assert set(doc["tables"]) == {"channels_LINEAR15", "channels_LINEAR25", "rate", "neurons", "selected"}
 
 
 def test_position_on_dask_matches_in_process(tiny, ecfg, paper_results, tmp_path):

@@ -68,6 +68,8 @@ class ExperimentConfig:
         H of the CFNN2 used for Table 7 / Figs. 10-13 (the paper's 34).
     rate_hidden : int
         H of the CFNN2 of Appendix A (the paper used fewer neurons than 34; 15 here).
+    rate_divisors : tuple of int
+        Divisors of the raw rate for Appendix A.
     channel_hidden : tuple of int
         H of the two CFNN2 of Appendix B (15 and 25).
     windows : WindowConfig
@@ -89,6 +91,7 @@ class ExperimentConfig:
     windows: WindowConfig = field(default_factory=WindowConfig)
     figure_windows: int = 3
     figure_window_s: float = 30.0
+    rate_divisors: tuple[int, ...] = RATE_DIVISORS
 
     def __post_init__(self):
         if self.repeats < 1:
@@ -231,20 +234,24 @@ def baseline_scores(ds, split: str = "test", names: Sequence[str] = metrics.BASE
 
 
 def figure_windows(ds, n: int, window_s: float, seed: int, split: str = "validation") -> list[tuple[str, int, int]]:
-    """Seeded example windows for Figs. 11-13: ``(scenario, start, n_samples)``, one per scenario."""
+    """Seeded example windows for Figs. 11-13: ``(scenario, start, n_samples)``, one per scenario.
+
+    The windows last ``window_s`` (the paper: 30 s) or, when no scenario of the split is
+    that long, as long as its longest scenario allows.
+    """
     from .integration import draw_windows
 
     names = ds.split_names(split)
-    steps = round(window_s * ds.rate_hz)
     lengths = [ds.lengths[x] for x in names]
+    if not lengths or max(lengths) < 2:
+        raise DataError(f"no {split} scenario to draw trajectory figures from")
+    steps = min(round(window_s * ds.rate_hz), max(lengths) - 1)
     w = draw_windows(lengths, steps, 10 * n, seed)
     picked, seen = [], set()
     for s, k0 in w:
         if int(s) not in seen:
             seen.add(int(s))
             picked.append((names[int(s)], int(k0), steps))
-    if not picked:
-        raise DataError(f"no validation scenario is {window_s:g} s long for the trajectory figures")
     return picked[:n]
 
 
@@ -382,6 +389,10 @@ def run_position(dataset: str, paper: Mapping, ecfg: ExperimentConfig, cache_dir
     methods["truth"] = {n: scen[n]["target"] for n in names}
     base = position_experiment(scen, methods, ecfg.windows)
     pt7 = paper["table7_position_error_m"]
+    sel = paper.get("cfnn2h34", {})
+    results.add_r_row("selected", name, _agg_r(out), label=f"{spec} ({name})", spec=spec, dim=ch.dim(spec),
+                      model=name, paper={"A": sel["rTE_A_selected"]} if "rTE_A_selected" in sel else None,
+                      parameters=out[0]["parameters"])
     per_method = {m: [base] for m in methods}
     per_method[name] = [o["position"] for o in out]
     for m, runs in per_method.items():
@@ -430,10 +441,11 @@ def run_channels(dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOpt
 
 
 def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOptions, results,
-             divisors: Sequence[int] = RATE_DIVISORS, spec: str = BEST_SPEC,
+             divisors: Sequence[int] | None = None, spec: str = BEST_SPEC,
              build: Callable[..., None] | None = None, arch: str = "cfnn2") -> dict:
     """Appendix A: the dataset rebuilt at each divisor of the raw rate, CFNN2 trained on each."""
     ds = _open_dataset(dataset)
+    divisors = list(divisors or ecfg.rate_divisors)
     work = Path(cache_dir) / "rate_datasets"
     paths = {}
     for d in divisors:

@@ -179,12 +179,16 @@ class Results:
 
     def add_r_row(self, table: str, key: str, agg: Mapping, *, label: str | None = None, group: str | None = None,
                   spec: str | None = None, dim: int | None = None, paper: Mapping | None = None, **info) -> dict:
-        """Add one row: ``agg`` is :func:`margnet.evaluate.metrics.aggregate` output."""
+        """Add one row: ``agg`` is :func:`margnet.evaluate.metrics.aggregate` output.
+
+        ``paper`` may give only some axes (e.g. ``{"A": 0.878}``); the others print as "–".
+        """
         mean = {ax: _finite_or_none(agg["mean"][ax], f"{table}.{key}.mean.{ax}") for ax in AXES}
         sd_in = agg.get("sd") or {}
         sd = {ax: _finite_or_none(sd_in.get(ax), f"{table}.{key}.sd.{ax}") for ax in AXES}
         row = {"label": label or key, "group": group, "spec": spec, "dim": dim, "mean": mean, "sd": sd,
-               "n": int(agg.get("n", 1)), "paper": None if paper is None else {ax: float(paper[ax]) for ax in AXES},
+               "n": int(agg.get("n", 1)),
+               "paper": None if paper is None else {ax: float(paper[ax]) for ax in AXES if ax in paper},
                **info}
         self.tables.setdefault(table, {})[key] = row
         return row

@@ -321,13 +321,29 @@ def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> 
             for t in todo:
                 f = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}", retries=opts.retries, pure=False)
                 futures[f] = t
-            for f in as_completed(futures):
-                t = futures[f]
+            resubmits: dict[str, int] = {}
+            ac = as_completed(futures)
+            for f in ac:
+                t = futures.pop(f)
                 if f.status == "finished":
                     done(t, f.result())
-                else:
+                elif f.status == "error":
                     failures.append((t, f.exception()))
                     bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
+                else:
+                    # "cancelled" / "lost": the scheduler dropped the task (e.g. its worker died while the
+                    # scheduler was busy); submit it again under a fresh key, within the retry budget
+                    k = resubmits.get(t.key, 0) + 1
+                    resubmits[t.key] = k
+                    say(f"task {t.label}: {f.status} on the scheduler (try {k} of {opts.retries})")
+                    if k > opts.retries:
+                        failures.append((t, RuntimeError(f"task {f.status} {k} times (workers lost?)")))
+                        bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
+                    else:
+                        nf = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}-r{k}",
+                                           retries=opts.retries, pure=False)
+                        futures[nf] = t
+                        ac.add(nf)
                 f.release()
         finally:
             client.close()
