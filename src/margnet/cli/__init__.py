@@ -58,7 +58,8 @@ class LazyGroup(click.Group):
         mod, attr, _help = COMMANDS[cmd_name]
         if cmd_name not in self._available():
             return None
-        return getattr(importlib.import_module(mod), attr)
+        # a module may exist before all of its commands do: no attribute -> no command
+        return getattr(importlib.import_module(mod), attr, None)
 
     def format_commands(self, ctx, formatter):
         rows = []

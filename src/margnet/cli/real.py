@@ -95,15 +95,3 @@ def rough(log, out, mapping, config_path, name, json_path):
         write_json_atomic(json_path, {"out": str(out), "code_version": code_version(), "config": config,
                                       "trajectories": summary})
 
-
-_LATER = {"validate": "validate broad", "estimate": "estimate"}
-
-
-def __getattr__(name):
-    # margnet.cli.COMMANDS already lists `validate` and `estimate` under this module and the lazy
-    # group imports them by name; until they exist, say so in one line instead of a traceback.
-    if name in _LATER:
-        from ..errors import MargnetError
-
-        raise MargnetError(f"'margnet {_LATER[name]}' is not implemented yet (issue 7, second half)")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
