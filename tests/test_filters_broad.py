@@ -83,9 +83,10 @@ def test_benchmark_init_is_the_transpose_quirk(roll, pitch, yaw):
     acc = frames.quat_rotate_inv(q, [0, 0, 9.81])
     mag = frames.quat_rotate_inv(q, [0.0, 20.0, -40.0])
     expect = frames.quat_mul(frames.quat_mul(RZ90, frames.quat_conj(q)), frames.quat_conj(RZ90))
-    assert np.degrees(frames.quat_angle(benchmark_madgwick_init(acc, mag), expect)) < 1e-6
+    # arccos resolution near 0 is ~2e-6 deg
+    assert np.degrees(frames.quat_angle(benchmark_madgwick_init(acc, mag), expect)) < 1e-5
     if abs(roll) < 1e-9 and abs(pitch) < 1e-9 and abs(yaw) < 1e-9:
-        assert np.degrees(frames.quat_angle(benchmark_madgwick_init(acc, mag), q)) < 1e-6
+        assert np.degrees(frames.quat_angle(benchmark_madgwick_init(acc, mag), q)) < 1e-5
 
 
 # --- BROAD data ------------------------------------------------------------------------------

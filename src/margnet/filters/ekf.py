@@ -73,10 +73,11 @@ class EKFConfig:
         Earth field direction in ENU (any unit). None: from the first usable sample.
     """
 
-    gyro_noise: float = 0.01
-    bias_noise: float = 1e-4
-    acc_noise: float = 0.05
-    mag_noise: float = 0.1
+    # defaults: `margnet filters tune` on `margnet simulate --scale quick --seed 1` (docs/filters.md)
+    gyro_noise: float = 0.001
+    bias_noise: float = 1e-6
+    acc_noise: float = 0.5
+    mag_noise: float = 1.0
     init_quat_std: float = 0.05
     init_bias_std: float = 0.01
     mag_ref: tuple[float, float, float] | None = None
