@@ -14,7 +14,9 @@ class LMConfig:
 
     ``max_time_s`` (s, None = no limit) is MATLAB's ``time``; ``chunk`` is the number of
     samples per Jacobian chunk (0 = 2048 on CPU, 16384 on CUDA); ``device`` is
-    ``auto``/``cpu``/``cuda``; ``threads`` fixes torch's CPU threads (None = default).
+    ``auto``/``cpu``/``cuda``. On CPU the ``J^T J`` products of large nets run in OpenBLAS
+    ``dsyrk`` with its own threads (``OPENBLAS_NUM_THREADS``) while torch is kept to one
+    thread: two spinning thread pools on the same cores slowed ``dsyrk`` 3x (measured).
     """
 
     epochs: int = 1000
@@ -28,7 +30,6 @@ class LMConfig:
     max_time_s: float | None = None
     chunk: int = 0
     device: str = "auto"
-    threads: int | None = None
 
     def __post_init__(self):
         if self.epochs < 0 or self.max_fail < 1 or self.chunk < 0:

@@ -17,8 +17,9 @@ K outputs (``Ne = N K`` values), ``J = de/d(theta)`` (sign aside) and MSE perfor
 
 ``jj`` and ``je`` are accumulated over the training split in chunks of ``chunk``
 samples, so memory is ``O(chunk K P + P^2)`` whatever N. On CPU the chunk products use
-BLAS ``dsyrk`` (half the FLOPs of a general product); on CUDA ``torch.addmm``. Solves
-are Cholesky factorisations in float64.
+BLAS ``dsyrk`` (half the FLOPs of a general product; networks of >= 1024 parameters),
+else ``torch.addmm``; solves are Cholesky factorisations (``torch.linalg.cholesky_ex``).
+All in float64.
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ class LMTrainer:
 
     def __init__(self, net: Network, out_gain: np.ndarray, train, val=None, cfg: LMConfig | None = None):
         self.cfg = cfg or LMConfig()
-        tn.set_threads(self.cfg.threads)
         self.device = tn.resolve_device(self.cfg.device)
         self.net = net
         self.shapes = net.shapes
@@ -88,7 +88,9 @@ class LMTrainer:
         """``(perf, je, jj, gradient)`` at ``x`` over the training split (normalised by Ne)."""
         P = tn.unflatten(x, self.shapes)
         n_p, d = self.n_params, self.train
-        cpu = self.device.type == "cpu"
+        # dsyrk pays off for large P; below ~1000 parameters OpenBLAS's threading overhead
+        # exceeded the saved FLOPs (measured), so small nets use a plain product
+        cpu = self.device.type == "cpu" and n_p >= 1024
         JJ = np.zeros((n_p, n_p), order="F") if cpu else torch.zeros((n_p, n_p), dtype=torch.float64,
                                                                       device=self.device)
         JE = torch.zeros(n_p, dtype=torch.float64, device=self.device)
@@ -116,7 +118,11 @@ class LMTrainer:
         return float(sse) / ne, JE, JJ, 2.0 * float(torch.linalg.vector_norm(JE))
 
     def step(self, jj: torch.Tensor, je: torch.Tensor, mu: float):
-        """Solve ``(jj + mu I) dx = je``; returns ``(dx, ok)``, ``ok`` False if not positive definite."""
+        """Solve ``(jj + mu I) dx = je``; returns ``(dx, ok)``, ``ok`` False if not positive definite.
+
+        MATLAB's backslash flags a singular / badly conditioned system and ``trainlm`` then
+        treats the step as failed (raises mu); a failed Cholesky factorisation plays that role.
+        """
         A = jj.clone()
         A.diagonal().add_(mu)
         L, info = torch.linalg.cholesky_ex(A)
@@ -129,6 +135,15 @@ class LMTrainer:
 
     def run(self, callback: Callable[[dict, torch.Tensor], None] | None = None) -> tn.TrainResult:
         """Train; ``callback(record, x)`` is called at every epoch's stop check (x: current vector)."""
+        threads = torch.get_num_threads()
+        if self.device.type == "cpu":
+            torch.set_num_threads(1)  # leave the cores to OpenBLAS (see LMConfig)
+        try:
+            return self._run(callback)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _run(self, callback) -> tn.TrainResult:
         cfg = self.cfg
         t0 = time.perf_counter()
         x = torch.as_tensor(self.net.get_flat(), dtype=torch.float64, device=self.device).clone()
