@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -46,6 +47,12 @@ def _stage_split(cfg, seed: int) -> dict[str, float]:
     measure(truth, cfg.sensors, draw_errors(cfg.sensors, np.random.default_rng(3)), 4)
     out["sensors_s"] = time.process_time() - c
     return {k: round(v, 3) for k, v in out.items()}
+
+
+def _cpu_s() -> float:
+    """CPU seconds used so far by this process and its finished children (the spawned workers)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def accuracy_checks(seconds: float = 60.0) -> dict:
@@ -130,18 +137,24 @@ def main(argv=None) -> int:
         res["warmup_s"] = round(time.perf_counter() - t0, 2)
         res["stages_cpu_s"] = _stage_split(cfg, args.seed)
         out = Path(args.keep) if args.keep else Path(td) / "par.h5"
+        c0 = _cpu_s()
         s = run_simulation(cfg, args.seed, out, workers=args.workers)
         res.update(samples=s["samples"], duration_s=s["duration_s"], scenarios=s["scenarios"],
-                   wall_s=s["wall_s"], samples_per_s=round(s["samples"] / s["wall_s"]),
-                   tracking_rms=s["tracking_rms"])
-        print(f"{args.scale}: {s['scenarios']} scenarios, {s['duration_s']:.0f} s, {s['samples']} samples")
-        print(f"  {args.workers} workers : {s['wall_s']:7.2f} s  {res['samples_per_s']:>10,d} samples/s")
+                   wall_s=s["wall_s"], cpu_s=round(_cpu_s() - c0, 2), samples_per_s=round(s["samples"] / s["wall_s"]),
+                   tracking_rms=s["tracking_rms"], loadavg_1min=round(os.getloadavg()[0], 2))
+        print(f"{args.scale}: {s['scenarios']} scenarios, {s['duration_s']:.0f} s, {s['samples']} samples "
+              f"(load average {res['loadavg_1min']})")
+        print(f"  {args.workers} workers : {s['wall_s']:7.2f} s wall, {res['cpu_s']:7.2f} s CPU, "
+              f"{res['samples_per_s']:>10,d} samples/s")
         if not args.no_baseline:
             one = Path(td) / "one.h5"
+            c0 = _cpu_s()
             b = run_simulation(cfg, args.seed, one, workers=1)
-            res.update(baseline_wall_s=b["wall_s"], baseline_samples_per_s=round(b["samples"] / b["wall_s"]),
+            res.update(baseline_wall_s=b["wall_s"], baseline_cpu_s=round(_cpu_s() - c0, 2),
+                       baseline_samples_per_s=round(b["samples"] / b["wall_s"]),
                        speedup=round(b["wall_s"] / s["wall_s"], 2), identical=one.read_bytes() == out.read_bytes())
-            print(f"  1 process : {b['wall_s']:7.2f} s  {res['baseline_samples_per_s']:>10,d} samples/s "
+            print(f"  1 process : {b['wall_s']:7.2f} s wall, {res['baseline_cpu_s']:7.2f} s CPU, "
+                  f"{res['baseline_samples_per_s']:>10,d} samples/s "
                   f"(speed-up {res['speedup']:.2f}x, byte-identical: {res['identical']})")
     print("  stage CPU split of scenario 0: " + ", ".join(f"{k} {v}" for k, v in res["stages_cpu_s"].items()))
     if args.json:
