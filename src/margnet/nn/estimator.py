@@ -65,10 +65,11 @@ class Estimator:
             "spec": self.spec, "columns": self.columns,
             "scaling": {"input": self.in_scale.to_dict(), "output": self.out_scale.to_dict()},
             "parameters": self.n_params, "flops_per_sample": self.flops,
-            "code_version": code_version(),
         }
         for k, v in self.meta.items():
             meta.setdefault(k, v)
+        if not meta.get("code_version"):  # a loaded model keeps the version that trained it
+            meta["code_version"] = code_version()
         return meta
 
     # -- files -----------------------------------------------------------------------------

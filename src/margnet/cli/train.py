@@ -1,0 +1,211 @@
+"""``margnet train``, ``margnet predict`` and ``margnet info`` (networks, paper §2.7-2.9)."""
+
+from __future__ import annotations
+
+import click
+
+from .common import console, json_option, progress
+
+SPLITS = ("train", "validation", "test")
+
+
+def _fmt_r(r: dict) -> str:
+    return "  ".join(f"{k} {r[k]:.4f}" for k in ("X", "Y", "Z", "A"))
+
+
+@click.command("train")
+@click.argument("dataset_path", metavar="DATASET", type=click.Path(dir_okay=False))
+@click.option("--arch", type=click.Choice(["cfnn1", "cfnn2", "ftdnn"]), default=None,
+              help="Network: cascade-forward with 1 / 2 hidden layers, or focused time-delay (default cfnn2).")
+@click.option("--hidden", type=int, default=None, help="Neurons per hidden layer (default 34).")
+@click.option("--inputs", "spec", default="AccGyrMagGRDeIMUf", show_default=True,
+              help="Channel spec of the network inputs (see `margnet channels`).")
+@click.option("--trainer", type=click.Choice(["fast", "lm"]), default=None,
+              help="fast: Adam + early stopping (default); lm: Levenberg-Marquardt as MATLAB trainlm.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the weights and batch order.")
+@click.option("--repeats", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Train seeds seed, seed+1, ...; report mean +- sd; save the best-validation model.")
+@click.option("--max-epochs", type=click.IntRange(min=1), default=None, help="Epoch limit of the trainer.")
+@click.option("--max-time", "max_time", type=float, default=None, help="Training time limit per network, s.")
+@click.option("--init", "init", type=click.Choice(["nguyen-widrow", "glorot"]), default=None,
+              help="Initial weights (default nguyen-widrow, MATLAB initnw).")
+@click.option("--no-scaling", is_flag=True, help="Switch off mapminmax / removeconstantrows.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None,
+              help="Torch device (default: LM auto, fast cpu).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="TrainConfig as TOML/JSON (top-level keys plus [lm] / [fast] tables); flags override it.")
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="Model file (.safetensors).")
+@json_option
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling, device,
+          config_path, out, json_path, quiet):
+    """Train a network on the train split of DATASET (early stopping on validation) and write --out.
+
+    Prints r (X, Y, Z, A) per split, the parameter count and FLOPs; with --json also
+    writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
+    "epochs", "stopped"}`` (with --repeats N: "r" is the mean, plus "r_sd", "seeds", "runs").
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from .. import channels as ch
+    from ..config import load_config
+    from ..dataset import Dataset, file_sha256
+    from ..errors import ConfigError
+    from ..nn import TrainConfig, evaluate, fit
+    from ..provenance import write_json_atomic
+
+    cfg = load_config(TrainConfig, config_path) if config_path else TrainConfig()
+    top = {k: v for k, v in (("arch", arch), ("hidden", hidden), ("trainer", trainer), ("init", init)) if v is not None}
+    if no_scaling:
+        top.update(scaling=False, remove_constant=False)
+    try:
+        cfg = dataclasses.replace(cfg, **top)
+        sub = {}
+        if max_epochs is not None:
+            sub["epochs"] = max_epochs
+        if max_time is not None:
+            sub["max_time_s"] = max_time
+        if device is not None:
+            cfg = dataclasses.replace(cfg, lm=dataclasses.replace(cfg.lm, device=device),
+                                      fast=dataclasses.replace(cfg.fast, device=device))
+        if sub:
+            name = cfg.trainer
+            cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **sub)})
+    except (TypeError, ValueError) as e:
+        raise ConfigError(str(e)) from None
+    columns = ch.columns(spec)
+    ds = Dataset.open(dataset_path)
+    data = {s: ds.arrays(spec, s) for s in SPLITS}
+    source = {"path": str(ds.path), "sha256": file_sha256(ds.path),
+              "source_db_sha256": ds.attrs.get("source_db_sha256"),
+              "samples": {s: int(data[s][0].shape[0]) for s in SPLITS}}
+    limit = getattr(cfg, cfg.trainer).epochs
+    runs, best = [], None
+    with progress(disable=quiet) as bar:
+        for k in range(repeats):
+            s = seed + k
+            task = bar.add_task(f"{cfg.arch.upper()}H{cfg.hidden} {cfg.trainer} seed {s}", total=limit, info="")
+
+            def step(rec, task=task):
+                info = f"train MSE {rec['perf']:.4g}  val MSE {rec['vperf']:.4g}"
+                if "val_r" in rec:
+                    info += f"  val r {rec['val_r']:.4f}"
+                bar.update(task, completed=rec["epoch"], info=info)
+
+            est, res = fit(data["train"], data["validation"], cfg, seed=s, spec=spec, columns=columns,
+                           callback=step, dataset=source)
+            r = evaluate(est, data)
+            est.meta["metrics"] = {"r": r}
+            run = {"r": r, "parameters": est.n_params, "flops_per_sample": est.flops, "wall_s": res.wall_s,
+                   "epochs": res.epochs, "stopped": res.stopped, "seed": s}
+            runs.append(run)
+            console.print(f"seed {s}: test r(A) {r['test']['A']:.4f}, {res.epochs} epochs ({res.stopped}), "
+                          f"{res.wall_s:.1f} s")
+            if best is None or r["validation"]["A"] > best[1]["r"]["validation"]["A"]:
+                best = (est, run)
+    est, chosen = best
+    est.save(out)
+    for split in SPLITS:
+        vals = {ax: [r["r"][split][ax] for r in runs] for ax in ("X", "Y", "Z", "A")}
+        if repeats == 1:
+            click.echo(f"r {split:<10} {_fmt_r(runs[0]['r'][split])}")
+        else:
+            click.echo(f"r {split:<10} " + "  ".join(
+                f"{ax} {np.mean(v):.4f}+-{np.std(v, ddof=1):.4f}" for ax, v in vals.items()))
+    click.echo(f"wrote {out}: {est.arch.label} on {spec}, {chosen['epochs']} epochs ({chosen['stopped']}), "
+               f"{chosen['wall_s']:.1f} s; flops_per_sample {est.flops}; parameters {est.n_params}")
+    if json_path:
+        if repeats == 1:
+            summary = {k: chosen[k] for k in ("r", "parameters", "flops_per_sample", "wall_s", "epochs", "stopped")}
+        else:
+            mean = {sp: {ax: float(np.mean([r["r"][sp][ax] for r in runs])) for ax in ("X", "Y", "Z", "A")}
+                    for sp in SPLITS}
+            sd = {sp: {ax: float(np.std([r["r"][sp][ax] for r in runs], ddof=1)) for ax in ("X", "Y", "Z", "A")}
+                  for sp in SPLITS}
+            summary = {"r": mean, "parameters": chosen["parameters"], "flops_per_sample": chosen["flops_per_sample"],
+                       "wall_s": float(np.mean([r["wall_s"] for r in runs])), "epochs": chosen["epochs"],
+                       "stopped": chosen["stopped"], "r_sd": sd, "seeds": [r["seed"] for r in runs], "runs": runs}
+        write_json_atomic(json_path, summary)
+
+
+@click.command("predict")
+@click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
+@click.argument("dataset_path", metavar="DATASET", type=click.Path(dir_okay=False))
+@click.option("--split", type=click.Choice([*SPLITS, "all"]), default="test", show_default=True)
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Also write predictions, targets and scenario ids (HDF5).")
+@json_option
+def predict(model_path, dataset_path, split, out, json_path):
+    """Run MODEL on a split of DATASET; prints Pearson r per axis (X, Y, Z, A)."""
+    import numpy as np
+
+    from .. import channels as ch
+    from ..dataset import Dataset, file_sha256
+    from ..errors import ModelFileError
+    from ..evaluate.metrics import r_xyza
+    from ..io.h5 import h5_create, put, put_json_attr
+    from ..nn import Estimator
+    from ..provenance import code_version, write_json_atomic
+
+    est = Estimator.load(model_path)
+    if not est.spec:
+        raise ModelFileError("model records no channel spec, so its dataset columns are unknown", model_path)
+    est.check_columns(ch.columns(est.spec), model_path)
+    ds = Dataset.open(dataset_path)
+    X, Y, seg = ds.arrays(est.spec, split)
+    pred = est.predict(X, seg)
+    r = r_xyza(Y, pred, f"{split} split")
+    click.echo(f"r {split} {_fmt_r(r)}")
+    if out:
+        names = ds.split_names(split)
+        with h5_create(out) as f:
+            f.attrs["format"] = "margnet-predictions/1"
+            f.attrs["model"] = str(model_path)
+            f.attrs["model_sha256"] = file_sha256(model_path)
+            f.attrs["dataset"] = str(dataset_path)
+            f.attrs["split"] = split
+            f.attrs["spec"] = est.spec
+            f.attrs["code_version"] = code_version()
+            put_json_attr(f, "r", r)
+            put(f, "pred", pred, unit="m/s2")
+            put(f, "target", Y, unit="m/s2")
+            put(f, "seg", seg)
+            put(f, "scenarios", np.array(names, dtype=object).astype("S"))
+        click.echo(f"wrote {out}")
+    if json_path:
+        write_json_atomic(json_path, {"split": split, "r": r, "samples": int(X.shape[0])})
+
+
+@click.command("info")
+@click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
+@json_option
+def info(model_path, json_path):
+    """Describe a model file: architecture, channel spec, scaling, training, metrics, parameters (last line)."""
+    from ..nn import Estimator
+    from ..provenance import write_json_atomic
+
+    est = Estimator.load(model_path)
+    a = est.arch
+    click.echo(f"{model_path}: {a.label} ({a.name}, hidden {list(a.hidden)}, "
+               f"{'cascade' if a.cascade else 'feed-forward'}, input delays {list(a.delays)})")
+    cols = est.columns or []
+    click.echo(f"inputs {est.spec} ({est.n_in} channels: {' '.join(cols)}); "
+               f"kept {est.in_scale.n_kept} -> {est.net.n_in} network inputs")
+    method = "mapminmax [-1, 1] + removeconstantrows" if est.in_scale.enabled else "none"
+    click.echo(f"scaling {method}; outputs X Y Z (m/s2, world ENU)")
+    tr = est.meta.get("training") or {}
+    if tr:
+        click.echo(f"training {tr.get('trainer')} seed {tr.get('seed')}: {tr.get('epochs')} epochs, "
+                   f"stopped: {tr.get('stopped')} (best epoch {tr.get('best_epoch')})")
+    dsi = est.meta.get("dataset") or {}
+    if dsi:
+        click.echo(f"dataset {dsi.get('path')} sha256 {str(dsi.get('sha256'))[:16]}...")
+    for split, r in ((est.meta.get("metrics") or {}).get("r") or {}).items():
+        click.echo(f"r {split:<10} {_fmt_r(r)}")
+    click.echo(f"code {est.meta.get('code_version')}")
+    click.echo(f"flops_per_sample {est.flops}")
+    click.echo(f"parameters {est.n_params}")
+    if json_path:
+        write_json_atomic(json_path, est.metadata())
