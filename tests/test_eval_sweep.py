@@ -131,3 +131,14 @@ def test_existing_scheduler_address(tmp_path):
                               progress=False), log=msgs.append)
     assert out[0]["y"] == 36
     assert cl.scheduler_address in msgs[0]
+
+
+def test_session_reuses_one_cluster(tmp_path):
+    msgs = []
+    opts = SweepOptions(n_workers=2, progress=False, dashboard_address="")
+    with sweep.session(opts, log=msgs.append):
+        a = sweep.run_sweep([Task(square, {"x": x}) for x in range(4)], tmp_path, opts, log=msgs.append)
+        b = sweep.run_sweep([Task(square, {"x": x}) for x in range(4, 8)], tmp_path, opts, log=msgs.append)
+    assert [r["y"] for r in a + b] == [x * x for x in range(8)]
+    assert sum("dask: scheduler" in m for m in msgs) == 1
+    assert len({r["pid"] for r in a + b}) <= 2  # the same two worker processes ran both sweeps

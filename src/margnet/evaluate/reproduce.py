@@ -28,7 +28,7 @@ from ..errors import ConfigError, DataError
 from ..provenance import config_hash, write_json_atomic
 from . import experiments as ex
 from . import figures, report
-from .sweep import SweepOptions
+from .sweep import SweepOptions, session
 
 PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
@@ -290,13 +290,14 @@ def reproduce(cfg: ReproduceConfig, out: str | Path, opts: SweepOptions | None =
     results = report.Results(config=to_dict(cfg), seed=cfg.seed)
     results.extra["inputs"] = {"database": None if database is None else str(database), "dataset": str(dataset)}
     cache = out / "cache"
-    for name in [e for e in ex.EXPERIMENT_NAMES if e in cfg.experiments]:
-        t0 = time.perf_counter()
-        run_experiment(name, dataset, cfg.experiment, cache, opts, results, paper, database)
-        timings[f"{name}_s"] = round(time.perf_counter() - t0, 3)
-        results.extra["timings_s"] = timings
-        # partial outputs after every experiment: an interrupted run still leaves a report
-        _finish(results, paper, out, cfg, time.perf_counter() - t_start)
+    with session(opts, say):  # one cluster for all experiments
+        for name in [e for e in ex.EXPERIMENT_NAMES if e in cfg.experiments]:
+            t0 = time.perf_counter()
+            run_experiment(name, dataset, cfg.experiment, cache, opts, results, paper, database)
+            timings[f"{name}_s"] = round(time.perf_counter() - t0, 3)
+            results.extra["timings_s"] = timings
+            # partial outputs after every experiment: an interrupted run still leaves a report
+            _finish(results, paper, out, cfg, time.perf_counter() - t_start)
     return _finish(results, paper, out, cfg, time.perf_counter() - t_start)
 
 

@@ -32,6 +32,7 @@ Tasks that still fail are reported together at the end in one
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -291,61 +292,102 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
     return [results[t.key] for t in tasks]
 
 
-def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> list[tuple[Task, BaseException]]:
-    import dask
-    from distributed import Client, LocalCluster, as_completed
+_ACTIVE: list = []  # [(options, client)] of the innermost open session()
 
-    failures: list[tuple[Task, BaseException]] = []
-    cluster = None
+
+def _connect(opts: SweepOptions, n_tasks: int | None):
+    """(client, cluster or None) for ``opts``: the external scheduler or a new LocalCluster."""
+    import dask
+    from distributed import Client, LocalCluster
+
     # allowed-failures is read when the scheduler starts: it must be set around LocalCluster()
     with dask.config.set({"distributed.scheduler.allowed-failures": opts.retries}):
         try:
             if opts.scheduler:
-                client = Client(opts.scheduler)
-            else:
-                n = min(opts.n_workers or default_workers(), len(todo))
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=opts.dashboard_address or None, env=dict(WORKER_ENV))
-                client = Client(cluster)
+                return Client(opts.scheduler), None
+            n = opts.n_workers or default_workers()
+            if n_tasks is not None:
+                n = min(n, n_tasks)
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=opts.dashboard_address or None, env=dict(WORKER_ENV))
+            return Client(cluster), cluster
         except OSError as e:
             raise SweepError(f"cannot reach the Dask scheduler {opts.scheduler or '(local)'}: {e}") from None
-        try:
-            link = client.dashboard_link if (opts.scheduler or opts.dashboard_address) else None
-            try:
-                import bokeh  # noqa: F401
-            except ImportError:
-                link = f"{link} (install bokeh to serve it)" if link else None
-            nw = len(client.scheduler_info().get("workers", {}))
-            say(f"dask: scheduler {client.scheduler.address}, {nw} workers" + (f", dashboard {link}" if link else ""))
-            futures = {}
-            for t in todo:
-                f = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}", retries=opts.retries, pure=False)
-                futures[f] = t
-            resubmits: dict[str, int] = {}
-            ac = as_completed(futures)
-            for f in ac:
-                t = futures.pop(f)
-                if f.status == "finished":
-                    done(t, f.result())
-                elif f.status == "error":
-                    failures.append((t, f.exception()))
+
+
+def _announce(client, opts: SweepOptions, say) -> None:
+    link = client.dashboard_link if (opts.scheduler or opts.dashboard_address) else None
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        link = f"{link} (install bokeh to serve it)" if link else None
+    nw = len(client.scheduler_info().get("workers", {}))
+    say(f"dask: scheduler {client.scheduler.address}, {nw} workers" + (f", dashboard {link}" if link else ""))
+
+
+@contextlib.contextmanager
+def session(opts: SweepOptions, log: Callable[[str], None] | None = None):
+    """Keep one cluster (or scheduler connection) open for every :func:`run_sweep` with ``opts`` inside.
+
+    Starting a LocalCluster costs seconds; a reproduction runs six sweeps. With
+    ``no_dask`` this does nothing.
+    """
+    if opts.no_dask:
+        yield None
+        return
+    from ..cli.common import console
+
+    client, cluster = _connect(opts, None)
+    _announce(client, opts, log or (lambda m: console.print(m, highlight=False)))
+    _ACTIVE.append((opts, client))
+    try:
+        yield client
+    finally:
+        _ACTIVE.pop()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> list[tuple[Task, BaseException]]:
+    from distributed import as_completed
+
+    failures: list[tuple[Task, BaseException]] = []
+    shared = next((c for o, c in reversed(_ACTIVE) if o is opts), None)
+    client, cluster = (shared, None) if shared is not None else _connect(opts, len(todo))
+    try:
+        if shared is None:
+            _announce(client, opts, say)
+        futures = {}
+        for t in todo:
+            f = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}", retries=opts.retries, pure=False)
+            futures[f] = t
+        resubmits: dict[str, int] = {}
+        ac = as_completed(futures)
+        for f in ac:
+            t = futures.pop(f)
+            if f.status == "finished":
+                done(t, f.result())
+            elif f.status == "error":
+                failures.append((t, f.exception()))
+                bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
+            else:
+                # "cancelled" / "lost": the scheduler dropped the task (e.g. its worker died while the
+                # scheduler was busy); submit it again under a fresh key, within the retry budget
+                k = resubmits.get(t.key, 0) + 1
+                resubmits[t.key] = k
+                say(f"task {t.label}: {f.status} on the scheduler (try {k} of {opts.retries})")
+                if k > opts.retries:
+                    failures.append((t, RuntimeError(f"task {f.status} {k} times (workers lost?)")))
                     bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
                 else:
-                    # "cancelled" / "lost": the scheduler dropped the task (e.g. its worker died while the
-                    # scheduler was busy); submit it again under a fresh key, within the retry budget
-                    k = resubmits.get(t.key, 0) + 1
-                    resubmits[t.key] = k
-                    say(f"task {t.label}: {f.status} on the scheduler (try {k} of {opts.retries})")
-                    if k > opts.retries:
-                        failures.append((t, RuntimeError(f"task {f.status} {k} times (workers lost?)")))
-                        bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
-                    else:
-                        nf = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}-r{k}",
-                                           retries=opts.retries, pure=False)
-                        futures[nf] = t
-                        ac.add(nf)
-                f.release()
-        finally:
+                    nf = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}-r{k}",
+                                       retries=opts.retries, pure=False)
+                    futures[nf] = t
+                    ac.add(nf)
+            f.release()
+    finally:
+        if shared is None:
             client.close()
             if cluster is not None:
                 cluster.close()
