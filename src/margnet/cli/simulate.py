@@ -73,7 +73,8 @@ def to_toml(d: dict, prefix: str = "") -> str:
 @click.option("--classes", default=None, help="Comma-separated scenario classes (default: all).")
 @click.option("--from", "from_path", type=click.Path(dir_okay=False), default=None,
               help="Replay the trajectories of this file (margnet rough output) instead of maneuvers.")
-@click.option("--workers", type=int, default=None, help="Worker processes (default: CPU count).")
+@click.option("--workers", type=int, default=None,
+              help="Worker processes (default: one per 600 s of data, at most the CPU count).")
 @click.option("--ideal", is_flag=True, help="Ideal sensors (no errors, noise, vibration, quantisation).")
 @click.option("--print-config", is_flag=True, help="Print the full resolved config as TOML and exit.")
 @json_option

@@ -255,6 +255,8 @@ def run_simulation(cfg: SimConfig, seed: int, out: str | Path, *, workers: int |
                    on_scenario: Callable[[int, int, Scenario], None] | None = None) -> dict:
     """Simulate the whole database into ``out`` (atomically); returns the JSON summary.
 
+    ``workers=None`` uses one process per 600 s of data, at most the CPU count.
+
     Returns
     -------
     dict
@@ -267,7 +269,9 @@ def run_simulation(cfg: SimConfig, seed: int, out: str | Path, *, workers: int |
     cfg = cfg.resolved()
     tasks = plan(cfg, seed, trajectories)
     if workers is None:
-        workers = os.cpu_count() or 1
+        # a spawned worker costs ~1-2 s of imports; below ~10 min of data one process is faster
+        total = sum(t.duration_s for t in tasks)
+        workers = min(os.cpu_count() or 1, max(1, math.ceil(total / 600.0)))
     workers = max(1, min(int(workers), len(tasks)))
     record = {**to_dict(cfg), "source": source}
     tracking: list[tuple[int, dict]] = []
