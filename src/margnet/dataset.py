@@ -37,7 +37,7 @@ from .filters import FilterConfig, run_filter
 from .frames import quat_canonical, quat_to_euler
 from .io.h5 import get_json_attr, h5_create, h5_open, put, put_json_attr
 from .provenance import code_version
-from .records import MargRecord, Scenario
+from .records import MargRecord, Scenario, TruthRecord
 
 FORMAT = "margnet-dataset/1"
 SPLITS = ("train", "validation", "test")
@@ -236,32 +236,159 @@ def process_scenario(scn: Scenario, factor: int, cfg: DatasetConfig, raw_rate_hz
         raise DataError(f"{where}: truth quat has shape {np.shape(tr.quat_wxyz)}, expected ({n}, 4)", path)
     check_finite(f"{where} truth quat", tr.quat_wxyz, path)
 
-    def dec(x):
-        return decimate(x, factor, cfg.antialias, cfg.butter_order, cfg.butter_cutoff)
+    rs = Resampler(raw_rate_hz, raw_rate_hz / factor, factor=factor, antialias=cfg.antialias,
+                   butter_order=cfg.butter_order, butter_cutoff=cfg.butter_cutoff)
+    out: dict[str, np.ndarray] = _sensor_channels(rs, t, mg.acc_mps2, mg.gyr_rads, mg.mag_uT, cfg, cfg.filters,
+                                                  f"{scn.name} decimated by {factor}")
+    out.update(_truth_channels(rs, tr))
+    return _finish(out, rs.n_out(n), where, path)
 
-    idx = block_end_indices(n, factor)
-    rate = raw_rate_hz / factor
-    acc, gyr, mag = dec(mg.acc_mps2), dec(mg.gyr_rads), dec(mg.mag_uT)
-    out: dict[str, np.ndarray] = {
-        "t_s": t[idx], "Acc": acc, "Gyr": gyr, "Mag": mag,
-        "target": dec(tr.acc_mps2),
-        "pos_m": np.asarray(tr.pos_m, dtype=np.float64)[idx],
-        "vel_mps": np.asarray(tr.vel_mps, dtype=np.float64)[idx],
-    }
-    q_true = quat_canonical(np.asarray(tr.quat_wxyz, dtype=np.float64)[idx])
-    out["quat_wxyz"] = q_true
-    out["ANGq"] = q_true
-    out["ANGe"] = quat_to_euler(q_true)
-    out["IMUf"] = imuf(acc, gyr, rate, cfg.imuf_window)
-    if cfg.filters:
-        marg = MargRecord(t_s=out["t_s"], acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rate,
-                          source=f"{scn.name} decimated by {factor}")
-        for name in cfg.filters:
+
+# --- resampling and channels of any record -------------------------------------------------
+
+
+@dataclass
+class Resampler:
+    """How raw samples become NN-rate samples.
+
+    ``factor`` set: integer decimation (:func:`margnet.features.decimate`, the database path):
+    output sample ``j`` sits at raw sample ``(j + 1) D - 1`` (causal, the block end).
+    ``factor`` None: rational polyphase resampling by ``up / down``
+    (:func:`scipy.signal.resample_poly`, Kaiser-windowed sinc with beta 5, cutoff at the output
+    Nyquist frequency, zero phase, signal ends extended along the line through the first and
+    last samples); output sample ``j`` sits at ``t0 + j / rate_hz`` (e.g. BROAD's 2000/7 Hz to
+    100 Hz is up 7, down 20). Zero phase means no delay, unlike the block mean's ``(D - 1) / 2``
+    raw samples; inputs and target go through the same resampler either way.
+    """
+
+    raw_rate_hz: float
+    rate_hz: float
+    factor: int | None = None
+    up: int = 1
+    down: int = 1
+    antialias: str = "block"
+    butter_order: int = 4
+    butter_cutoff: float = 0.8
+
+    @property
+    def integer(self) -> bool:
+        return self.factor is not None
+
+    def n_out(self, n: int) -> int:
+        """Output samples for ``n`` raw samples (none past the last raw instant)."""
+        if self.integer:
+            return n // self.factor
+        return (n - 1) * self.up // self.down + 1
+
+    def times(self, t_s: np.ndarray) -> np.ndarray:
+        """Instants (s) of the output samples for raw times ``t_s`` (uniform)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        if self.integer:
+            return t[block_end_indices(t.shape[0], self.factor)]
+        return t[0] + np.arange(self.n_out(t.shape[0])) / self.rate_hz
+
+    def apply(self, x) -> np.ndarray:
+        """Anti-aliased rate change of ``x`` (N, ...) along axis 0 (rates: m/s^2, rad/s, ... alike)."""
+        if self.integer:
+            return decimate(x, self.factor, self.antialias, self.butter_order, self.butter_cutoff)
+        from scipy.signal import resample_poly
+
+        a = np.asarray(x, dtype=np.float64)
+        check_finite("signal to resample", a)
+        y = resample_poly(a, self.up, self.down, axis=0, padtype="line")
+        return np.ascontiguousarray(y[: self.n_out(a.shape[0])])
+
+    def sample(self, x) -> np.ndarray:
+        """States (position, velocity) at the output instants: sampled (integer) or resampled (rational)."""
+        a = np.asarray(x, dtype=np.float64)
+        if self.integer:
+            return a[block_end_indices(a.shape[0], self.factor)]
+        return self.apply(a)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready description stored with outputs."""
+        if self.integer:
+            return {"method": f"decimate/{self.antialias}", "factor": int(self.factor),
+                    "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
+        return {"method": "resample_poly", "up": self.up, "down": self.down, "window": "kaiser 5.0",
+                "padtype": "line", "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
+
+
+def resampler(raw_rate_hz: float, cfg: DatasetConfig | None = None, max_denominator: int = 1000) -> Resampler:
+    """The :class:`Resampler` taking ``raw_rate_hz`` to the NN rate of ``cfg``.
+
+    An integer ratio (within 0.1 %, :meth:`DatasetConfig.factor`) uses the database's decimation
+    with ``cfg.antialias``, so a 1 kHz log gets exactly the channels of a simulated database;
+    otherwise ``rate_hz / raw_rate_hz`` must be a fraction ``up / down`` with ``down <=
+    max_denominator`` to 1e-9 relative (2000/7 Hz -> 100 Hz is 7/20).
+
+    Raises
+    ------
+    ConfigError
+        When neither holds (resample the log to a uniform rate first, e.g. :func:`margnet.rough.uniform`).
+    """
+    from fractions import Fraction
+
+    cfg = cfg or DatasetConfig()
+    raw = float(raw_rate_hz)
+    if not (np.isfinite(raw) and raw > 0):
+        raise ConfigError(f"raw rate must be positive, got {raw_rate_hz!r}")
+    common = {"antialias": cfg.antialias, "butter_order": cfg.butter_order, "butter_cutoff": cfg.butter_cutoff}
+    try:
+        d = cfg.factor(raw)
+        return Resampler(raw, raw / d, factor=d, **common)
+    except ConfigError:
+        if cfg.rate_hz is None:
+            raise
+    rate = float(cfg.rate_hz)
+    if rate > raw * (1 + 1e-9):
+        raise ConfigError(f"NN rate {rate:g} Hz is above the raw rate {raw:g} Hz")
+    fr = Fraction(rate / raw).limit_denominator(max_denominator)
+    if fr.numerator == 0 or abs(fr.numerator / fr.denominator * raw - rate) > 1e-9 * rate:
+        raise ConfigError(f"{rate:g} Hz / {raw:.8g} Hz is not a ratio of small integers (resample the log to a "
+                          f"uniform rate such as {rate * round(raw / rate):g} Hz first)")
+    return Resampler(raw, rate, factor=None, up=fr.numerator, down=fr.denominator, **common)
+
+
+def _sensor_channels(rs: Resampler, t: np.ndarray, acc, gyr, mag, cfg: DatasetConfig, filters, source: str):
+    """``t_s``, ``Acc``, ``Gyr``, ``Mag`` (when given), ``IMUf`` and the filters' channels at the NN rate."""
+    acc, gyr = rs.apply(acc), rs.apply(gyr)
+    mag = None if mag is None else rs.apply(mag)
+    out: dict[str, np.ndarray] = {"t_s": rs.times(t), "Acc": acc, "Gyr": gyr}
+    if mag is not None:
+        out["Mag"] = mag
+    out["IMUf"] = imuf(acc, gyr, rs.rate_hz, cfg.imuf_window)
+    if filters:
+        marg = MargRecord(t_s=out["t_s"], acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rs.rate_hz, source=source)
+        for name in filters:
             rec = run_filter(name, marg, cfg.filter_config)
             out[f"{name}q"] = quat_canonical(rec.quat_wxyz)
             out[f"{name}e"] = np.asarray(rec.euler_rad, dtype=np.float64)
             out[f"{name}a"] = np.asarray(rec.acc_ext_mps2, dtype=np.float64)
-    m = idx.shape[0]
+    return out
+
+
+def _truth_channels(rs: Resampler, tr) -> dict[str, np.ndarray]:
+    """``target`` (resampled like the sensors), ``pos_m``, ``vel_mps``, ``quat_wxyz``, ``ANGq``, ``ANGe``."""
+    out = {"target": rs.apply(tr.acc_mps2), "pos_m": rs.sample(tr.pos_m), "vel_mps": rs.sample(tr.vel_mps)}
+    q = np.asarray(tr.quat_wxyz, dtype=np.float64)
+    if not rs.integer:
+        # resample a sign-continuous quaternion sequence, then renormalise
+        q = _sign_continuous(q)
+    q_true = quat_canonical(rs.sample(q))
+    out["quat_wxyz"] = q_true
+    out["ANGq"] = q_true
+    out["ANGe"] = quat_to_euler(q_true)
+    return out
+
+
+def _sign_continuous(q: np.ndarray) -> np.ndarray:
+    """``q`` with signs flipped so consecutive quaternions have a non-negative dot product."""
+    flip = np.concatenate([[1.0], np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)])
+    return q * np.cumprod(flip)[:, None]
+
+
+def _finish(out: dict[str, np.ndarray], m: int, where: str, path) -> dict[str, np.ndarray]:
     for k, v in out.items():
         v = np.ascontiguousarray(v, dtype=np.float64)
         out[k] = v
@@ -270,6 +397,83 @@ def process_scenario(scn: Scenario, factor: int, cfg: DatasetConfig, raw_rate_hz
         # a filter that diverges must not slip NaN into the network's inputs
         check_finite(f"{where} {k}", v, path)
     return out
+
+
+def needed_filters(tokens) -> list[str]:
+    """Filters (of :data:`FILTERS`) whose channels appear among ``tokens``, in :data:`FILTERS` order."""
+    toks = set(tokens)
+    return [f for f in FILTERS if any(f"{f}{s}" in toks for s in "eqa")]
+
+
+def record_channels(marg: MargRecord, cfg: DatasetConfig | None = None, truth: TruthRecord | None = None,
+                    tokens=None, path=None, where: str = "log") -> dict[str, np.ndarray]:
+    """Dataset channels of any uniformly sampled record at the NN rate of ``cfg`` (real logs, BROAD).
+
+    The same steps as :func:`process_scenario` (anti-alias rate change of every sensor channel and
+    of the true acceleration, filters at the NN rate, IMUf), with :func:`resampler` choosing integer
+    decimation or polyphase resampling from ``marg.rate_hz``.
+
+    Parameters
+    ----------
+    marg : MargRecord
+        Uniform samples (SI, body FLU); ``mag_uT`` may be None when no token needs it.
+    cfg : DatasetConfig
+        NN rate, anti-alias, IMUf window, filter settings (a model's dataset config).
+    truth : TruthRecord, optional
+        Ground truth at the raw instants -> ``target``, ``pos_m``, ``vel_mps``, ``quat_wxyz``, ``ANG*``.
+    tokens : iterable of str, optional
+        Channel tokens wanted (e.g. ``channels.parse(model.spec)``); None: every token the record allows
+        (the filters listed in ``cfg.filters``, all of them only with a magnetometer).
+
+    Returns
+    -------
+    dict
+        ``t_s`` (s) and one (M, k) float64 array per computed token (plus truth keys).
+
+    Raises
+    ------
+    DataError
+        Irregular time, non-finite values, a record too short, or a token needing the
+        magnetometer when the record has none (message names ``path`` and ``mag``).
+    """
+    cfg = cfg or DatasetConfig()
+    t = np.asarray(marg.t_s, dtype=np.float64)
+    n = t.shape[0]
+    rs = resampler(marg.rate_hz, cfg)
+    if rs.n_out(n) < 2:
+        raise DataError(f"{where} has {n} samples, too short for the {rs.rate_hz:g} Hz NN rate", path)
+    _check_time(t, float(marg.rate_hz), where, path)
+    for k, v in (("acc", marg.acc_mps2), ("gyr", marg.gyr_rads), ("mag", marg.mag_uT)):
+        if v is None:
+            continue
+        if np.shape(v) != (n, 3):
+            raise DataError(f"{where}: {k} has shape {np.shape(v)}, expected ({n}, 3)", path)
+        check_finite(f"{where} {k}", v, path)
+    if tokens is None:
+        filters = list(cfg.filters) if marg.mag_uT is not None else []
+    else:
+        tokens = list(tokens)
+        bad = [x for x in tokens if x not in ch.TOKENS]
+        if bad:
+            raise ConfigError(f"unknown channel token {bad[0]!r} (valid: {' '.join(ch.TOKENS)})")
+        filters = needed_filters(tokens)
+        if marg.mag_uT is None:
+            need = [x for x in tokens if x == "Mag" or x[:3] in filters]
+            if need:
+                raise DataError(f"missing channel 'mag': {need[0]} needs a magnetometer, the log has none", path)
+        if truth is None and any(x.startswith("ANG") for x in tokens):
+            raise DataError("channels ANGe / ANGq need the true orientation, which a log does not have", path)
+    out = _sensor_channels(rs, t, marg.acc_mps2, marg.gyr_rads, marg.mag_uT, cfg, filters,
+                           f"{marg.source or where} at {rs.rate_hz:g} Hz")
+    if truth is not None:
+        for k in ("acc_mps2", "pos_m", "vel_mps"):
+            a = getattr(truth, k)
+            if np.shape(a) != (n, 3):
+                raise DataError(f"{where}: truth {k} has shape {np.shape(a)}, expected ({n}, 3)", path)
+            check_finite(f"{where} truth {k}", a, path)
+        check_finite(f"{where} truth quat", truth.quat_wxyz, path)
+        out.update(_truth_channels(rs, truth))
+    return _finish(out, rs.n_out(n), where, path)
 
 
 # --- build -----------------------------------------------------------------------------
