@@ -100,5 +100,13 @@ def test_run_cli_writes_quaternions(tmp_path, broad_dir):
         q = f["VQF/quat_wxyz"][()]
         assert np.all(np.isfinite(q)) and np.allclose(np.linalg.norm(q, axis=1), 1)
         assert frames.quat_to_euler(q).shape == f["VQF/euler_rad"].shape
+    # a generic log (margnet.io.generic's HDF5 layout: ts, acc, gyr, mag)
+    rec, _, _ = synthetic_marg(2000, 100.0, seed=1)
+    with h5py.File(tmp_path / "log.h5", "w") as f:
+        f["ts"], f["acc"], f["gyr"], f["mag"] = rec.t_s, rec.acc_mps2, rec.gyr_rads, rec.mag_uT
+    assert main(["filters", "run", "--log", str(tmp_path / "log.h5"), "--filter", "GRD",
+                 "--out", str(tmp_path / "g.h5")]) == 0
+    with h5py.File(tmp_path / "g.h5") as f:
+        np.testing.assert_allclose(f["GRD/quat_wxyz"][()], run_filter("GRD", rec).quat_wxyz, atol=1e-9)
     assert main(["filters", "run", "--out", str(tmp_path / "x.h5")]) == 2
     assert main(["filters", "run", "--db", str(db), "--filter", "XYZ", "--out", str(tmp_path / "x.h5")]) == 2
