@@ -254,11 +254,12 @@ class Resampler:
     ``factor`` set: integer decimation (:func:`margnet.features.decimate`, the database path):
     output sample ``j`` sits at raw sample ``(j + 1) D - 1`` (causal, the block end).
     ``factor`` None: rational polyphase resampling by ``up / down``
-    (:func:`scipy.signal.resample_poly`, Kaiser-windowed sinc with beta 5, cutoff at the output
-    Nyquist frequency, zero phase, signal ends extended along the line through the first and
-    last samples); output sample ``j`` sits at ``t0 + j / rate_hz`` (e.g. BROAD's 2000/7 Hz to
-    100 Hz is up 7, down 20). Zero phase means no delay, unlike the block mean's ``(D - 1) / 2``
-    raw samples; inputs and target go through the same resampler either way.
+    (:func:`scipy.signal.resample_poly`: Kaiser-windowed sinc, beta 8, 20 max(up, down) + 1 taps,
+    -6 dB at the output Nyquist frequency, flat to 0.7 of it; zero phase; signal ends extended
+    along the line through the first and last samples); output sample ``j`` sits at
+    ``t0 + j / rate_hz`` (e.g. BROAD's 2000/7 Hz to 100 Hz is up 7, down 20). Zero phase means
+    no delay, unlike the block mean's ``(D - 1) / 2`` raw samples; inputs and target go through
+    the same resampler either way.
     """
 
     raw_rate_hz: float
@@ -295,7 +296,9 @@ class Resampler:
 
         a = np.asarray(x, dtype=np.float64)
         check_finite("signal to resample", a)
-        y = resample_poly(a, self.up, self.down, axis=0, padtype="line")
+        # beta 8, not scipy's 5: the polyphase branches' gains then agree to 4e-6 instead of 6e-5,
+        # which matters once a resampled position is differentiated twice (optical truth)
+        y = resample_poly(a, self.up, self.down, axis=0, window=("kaiser", 8.0), padtype="line")
         return np.ascontiguousarray(y[: self.n_out(a.shape[0])])
 
     def sample(self, x) -> np.ndarray:
@@ -310,7 +313,7 @@ class Resampler:
         if self.integer:
             return {"method": f"decimate/{self.antialias}", "factor": int(self.factor),
                     "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
-        return {"method": "resample_poly", "up": self.up, "down": self.down, "window": "kaiser 5.0",
+        return {"method": "resample_poly", "up": self.up, "down": self.down, "window": "kaiser 8.0",
                 "padtype": "line", "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
 
 
