@@ -69,7 +69,8 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
 
 
 @click.command("experiment")
-@click.argument("name", type=click.Choice(["table4", "table6", "neurons", "position", "rate", "channels"]))
+@click.argument("name", type=click.Choice(["baselines", "table4", "table6", "neurons", "position", "rate",
+                                           "channels"]))
 @click.argument("dataset", type=click.Path(dir_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output folder.")
 @click.option("--database", type=click.Path(dir_okay=False), default=None,

@@ -45,7 +45,7 @@ TASK_FN = "margnet.evaluate.experiments:train_and_score"
 BEST_SPEC = "AccGyrMagGRDeIMUf"
 #: Appendix A divisors of the 1 kHz raw rate (10 -> 100 Hz, the default).
 RATE_DIVISORS = (50, 40, 32, 25, 20, 16, 12, 10, 8, 6, 4)
-EXPERIMENT_NAMES = ("table4", "table6", "neurons", "position", "rate", "channels")
+EXPERIMENT_NAMES = ("baselines", "table4", "table6", "neurons", "position", "rate", "channels")
 
 
 @dataclass
@@ -312,14 +312,9 @@ def run_table(table: str, dataset: str, paper: Mapping, ecfg: ExperimentConfig, 
     """
     arch = arch or ("cfnn1" if table == "table4" else "cfnn2")
     hidden = hidden or (18 if table == "table4" else 15)
-    ds = _open_dataset(dataset)
     tname = model_name(arch, hidden)
     if table == "table4":
-        pb = paper["table4_cfnn1h18"]["baseline"]
-        for b, r in baseline_scores(ds, "test").items():
-            results.add_r_row("table4", f"baseline:{b}", metrics.aggregate([r]), label=f"{b} (baseline)",
-                              group="baseline", spec=b, dim=pb.get(b, {}).get("dim", 9 if b != "Acc" else 3),
-                              paper=pb.get(b))
+        run_baselines(dataset, paper, results)
     tasks = table_tasks(dataset, paper, table, ecfg, arch, hidden, t4_model)
     out = run_sweep(tasks, cache_dir, opts, description=table)
     by_spec: dict[tuple[str, str], list] = {}
@@ -336,6 +331,18 @@ def run_table(table: str, dataset: str, paper: Mapping, ecfg: ExperimentConfig, 
         results.add_r_row(table, f"{r['group']}:{r['spec']}", _agg_r(res), label=f"{r['spec']} ({tname})",
                           group=r["group"], spec=r["spec"], dim=ch.dim(r["spec"]), paper=r["r"], model=tname,
                           train_wall_s=float(np.mean([o["wall_s"] for o in res])))
+
+
+def run_baselines(dataset: str, paper: Mapping, results) -> dict[str, dict]:
+    """Table 4's baseline rows (Acc, GRDa, EKFa, plus VQFa) on the test split; no training."""
+    ds = _open_dataset(dataset)
+    pb = paper["table4_cfnn1h18"]["baseline"]
+    scores = baseline_scores(ds, "test")
+    for b, r in scores.items():
+        results.add_r_row("table4", f"baseline:{b}", metrics.aggregate([r]), label=f"{b} (baseline)",
+                          group="baseline", spec=b, dim=pb.get(b, {}).get("dim", 3 if b == "Acc" else 9),
+                          paper=pb.get(b))
+    return scores
 
 
 def run_neurons(dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOptions, results,

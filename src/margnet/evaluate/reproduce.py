@@ -52,7 +52,8 @@ class ReproduceConfig:
     seed : int
         Master seed of the database, the dataset split and the first network.
     experiments : list of str
-        Subset of ``table4 table6 neurons position rate channels`` (in that order).
+        Subset of ``baselines table4 table6 neurons position rate channels`` (run in that order;
+        ``baselines`` is Table 4's filter rows alone, no training).
     sim : dict
         :class:`margnet.sim.simulate.SimConfig` keys (``scale`` is set from ``scale``).
     dataset : dict
@@ -112,7 +113,9 @@ def run_experiment(name: str, dataset: str | Path, ecfg: ex.ExperimentConfig, ca
                    opts: SweepOptions, results: report.Results, paper: Mapping, database: str | Path | None = None):
     """Run one named experiment into ``results`` (``rate`` needs the ``database`` it rebuilds from)."""
     dataset = str(dataset)
-    if name in ("table4", "table6"):
+    if name == "baselines":
+        ex.run_baselines(dataset, paper, results)
+    elif name in ("table4", "table6"):
         ex.run_table(name, dataset, paper, ecfg, cache_dir, opts, results)
     elif name == "neurons":
         ex.run_neurons(dataset, ecfg, cache_dir, opts, results)
