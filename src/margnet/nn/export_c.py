@@ -205,7 +205,8 @@ def _reference_forward(est: Estimator, Xin: np.ndarray) -> np.ndarray:
     return est.out_scale.reverse(est.net.forward(U))
 
 
-def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str | None = None) -> CModel:
+def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str | None = None,
+               transposed: bool = True) -> CModel:
     """Generate the C99 network for ``est`` (see the module docstring).
 
     Parameters
@@ -214,6 +215,8 @@ def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str |
     n_vectors : number of self-test vectors
     seed : seed of the self-test inputs
     source : model file name recorded in the header comment
+    transposed : store weight matrices transposed (``margnet_IW1_T[j][i]``), so that the inner
+        loop over neurons reads consecutive floats (SIMD on a host; no effect on the result)
     """
     net, s_in, s_out = est.net, est.in_scale, est.out_scale
     arch = net.arch
@@ -290,7 +293,10 @@ def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str |
         consts.append(f"static const float margnet_out_ymin = {flit(s_out.ymin)};\n")
         const_bytes += 4
     for name in net.shapes:
-        emit(f"margnet_{name}", P[name])
+        if transposed and not name.startswith("b"):
+            emit(f"margnet_{name}_T", P[name].T)
+        else:
+            emit(f"margnet_{name}", P[name])
 
     body = ["void margnet_forward(const float in[MARGNET_N_IN], float out[MARGNET_N_OUT])", "{"]
     body.append(f"    float u[{nu}];  /* scaled network inputs: kept channels x taps */")
@@ -313,23 +319,32 @@ def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str |
         has_in, prev = layer_sources(arch, m)
         S = sizes[m - 1]
         kind = "logsig" if m < L else "linear output"
+        acc = f"a{m}" if m < L else "y"
+        if m == L:
+            body.append(f"    float y[{S}];  /* output layer sums */")
         body.append(f"    /* layer {m} ({kind}): z = b{m}"
-                    + (f" + IW{m} u" if has_in else "") + "".join(f" + LW{m}_{l} a{l}" for l in prev) + " */")
+                    + (f" + IW{m} u" if has_in else "") + "".join(f" + LW{m}_{l} a{l}" for l in prev)
+                    + "; source by source, so that the sums of the neurons are independent of each other"
+                    " (each neuron still adds its terms in order) */")
+        body += [f"    for (int i = 0; i < {S}; ++i) {{", f"        {acc}[i] = margnet_b{m}[i];", "    }"]
+        srcs = ([(f"margnet_IW{m}", "u", nu)] if has_in else []) + \
+            [(f"margnet_LW{m}_{l}", f"a{l}", sizes[l - 1]) for l in prev]
+        for W, v, n in srcs:
+            if transposed:
+                wij = f"{W}_T[j][i]"
+            else:
+                wij = f"{W}[i][j]"
+            body += [f"    for (int j = 0; j < {n}; ++j) {{",
+                     f"        for (int i = 0; i < {S}; ++i) {{",
+                     f"            {acc}[i] += {wij} * {v}[j];", "        }", "    }"]
         body.append(f"    for (int i = 0; i < {S}; ++i) {{")
-        body.append(f"        float z = margnet_b{m}[i];")
-        if has_in:
-            body += [f"        for (int j = 0; j < {nu}; ++j) {{",
-                     f"            z += margnet_IW{m}[i][j] * u[j];", "        }"]
-        for l in prev:
-            body += [f"        for (int j = 0; j < {sizes[l - 1]}; ++j) {{",
-                     f"            z += margnet_LW{m}_{l}[i][j] * a{l}[j];", "        }"]
         if m < L:
-            body.append(f"        a{m}[i] = 1.0f / (1.0f + expf(-z));")
+            body.append(f"        a{m}[i] = 1.0f / (1.0f + expf(-a{m}[i]));")
         elif s_out.enabled:
             body.append("        /* reverse mapminmax: out = (y - ymin) * (xmax - xmin) / (ymax - ymin) + xmin */")
-            body.append("        out[i] = (z - margnet_out_ymin) * margnet_out_inv_gain[i] + margnet_out_xmin[i];")
+            body.append("        out[i] = (y[i] - margnet_out_ymin) * margnet_out_inv_gain[i] + margnet_out_xmin[i];")
         else:
-            body.append("        out[i] = z;")
+            body.append("        out[i] = y[i];")
         body.append("    }")
     body.append("}")
 
@@ -642,3 +657,58 @@ def measure(c_dir: str | Path, bench_source: str, cc: str | None = None, iterati
         if v:
             res[k] = float(v)
     return res
+
+
+def _tool(cc: str, name: str) -> str | None:
+    """Binutils ``name`` (``size``, ``nm``) of the toolchain of ``cc`` (arm-none-eabi-gcc -> arm-none-eabi-size)."""
+    base = Path(cc).name
+    prefix = base[: -len("gcc")] if base.endswith("gcc") else ""
+    return shutil.which(prefix + name) or (shutil.which(name) if not prefix else None)
+
+
+def object_report(c_dir: str | Path, cc: str | None = None, flags=PEDANTIC,
+                  groups: dict[str, list[str]] | None = None) -> dict:
+    """Compile every ``.c`` of ``c_dir`` (self-test excluded) to objects and measure them.
+
+    Returns, per group of files (default ``model`` = margnet_model.c, ``chain`` = the rest):
+    ``text``, ``rodata``, ``data``, ``bss`` bytes; plus ``mutable_globals`` (symbols in
+    .data/.bss/common: must be none), ``double_helpers`` (software-double calls such as
+    ``__aeabi_dmul``: none on a single-precision target) and ``undefined`` (external symbols).
+    """
+    c_dir = Path(c_dir)
+    cc = cc or find_cc()
+    if cc is None:
+        raise ExportError("no C compiler found (gcc); install gcc or set CC")
+    srcs = sorted(p.name for p in c_dir.glob("*.c") if p.name != SELFTEST_C)
+    groups = groups or {"model": [n for n in srcs if n == MODEL_C], "chain": [n for n in srcs if n != MODEL_C]}
+    size_tool, nm_tool = _tool(cc, "size"), _tool(cc, "nm")
+    if size_tool is None or nm_tool is None:
+        raise ExportError(f"binutils (size, nm) for {cc} not found")
+    out: dict = {"cc": cc, "flags": list(STRICT_FLAGS) + list(flags)}
+    undefined: set[str] = set()
+    defined: set[str] = set()
+    mutable: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="margnet-obj-") as tmp:
+        for g, names in groups.items():
+            tot = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
+            for n in names:
+                obj = compile_c([c_dir / n], Path(tmp) / (n + ".o"), c_dir, cc, flags, objects_only=True)
+                for k, v in object_sizes(obj, size_tool).items():
+                    tot[k] += v
+                p = subprocess.run([nm_tool, str(obj)], capture_output=True, text=True, timeout=60)
+                for line in p.stdout.splitlines():
+                    parts = line.split()
+                    if len(parts) >= 2 and parts[-2] == "U":
+                        undefined.add(parts[-1])
+                    elif len(parts) == 3:
+                        defined.add(parts[2])
+                    if len(parts) == 3 and parts[1] in ("D", "d", "B", "b", "C", "G", "g", "S", "s"):
+                        mutable.append(f"{n}:{parts[2]}")
+            if names:
+                out[g] = tot
+    undefined -= defined
+    out["undefined"] = sorted(undefined)
+    out["mutable_globals"] = mutable
+    out["double_helpers"] = sorted(s for s in undefined if re.match(r"__aeabi_(d|f2d|l2d|i2d|ui2d)", s)
+                                   or re.match(r"__(add|sub|mul|div|extendsf)df", s))
+    return out

@@ -769,11 +769,8 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
         fields.append(("float", "sum[9]", 9))
     elif method == "butter":
         sos = antialias_sos(D, cfg.butter_order, cfg.butter_cutoff)
-        from scipy import signal
-
-        zi = signal.sosfilt_zi(sos)
         ns = sos.shape[0]
-        fields += [("int32_t", "started", 1), ("float", f"z[9][{ns}][2]", 9 * ns * 2)]
+        fields += [("int32_t", "started", 1), ("float", "x0[9]", 9), ("float", f"z[9][{ns}][2]", 9 * ns * 2)]
     if use["grd"]:
         fields.append(("margnet_grd", "grd", 5))
     if use["ekf"]:
@@ -856,9 +853,8 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
               f"{flit(e.mag_noise ** 2)}, {flit(e.init_quat_std ** 2)}, {flit(e.init_bias_std ** 2)}, {ref}}};", ""]
     if method == "butter":
         c += [f"/* anti-alias Butterworth (order {cfg.butter_order}, -3 dB at {cfg.butter_cutoff:g} of the output "
-              "Nyquist): second-order sections [b0 b1 b2 a0 a1 a2]",
-              " * and sosfilt_zi (the state after a constant unit input), scipy.signal */",
-              c_array("aa_sos", sos).rstrip("\n"), c_array("aa_zi", zi).rstrip("\n"), ""]
+              "Nyquist): second-order sections [b0 b1 b2 a0 a1 a2], scipy.signal */",
+              c_array("aa_sos", sos).rstrip("\n"), ""]
     if n_hist > 1:
         c += [c_array("tap_delay", np.asarray(delays), "int").rstrip("\n"), ""]
 
@@ -962,25 +958,28 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
               "    }"]
     elif method == "butter":
         c += ["    /* causal Butterworth, direct form II transposed as scipy's sosfilt, its state started as if the",
-              "     * first sample had always been there (features.decimate, method 'butter') */",
+              "     * first sample x0 had always been there (features.decimate, method 'butter'). It filters x - x0",
+              "     * (unit DC gain: y = x0 + H(x - x0)), whose start state is zero: float32 rounding then scales",
+              "     * with the signal's variation, not with offsets such as gravity or the Earth field */",
               "    if (!s->started) {",
               "        for (int k = 0; k < 9; ++k) {",
+              "            s->x0[k] = raw[k];",
               f"            for (int i = 0; i < {ns}; ++i) {{",
-              "                s->z[k][i][0] = aa_zi[i][0] * raw[k];",
-              "                s->z[k][i][1] = aa_zi[i][1] * raw[k];",
+              "                s->z[k][i][0] = 0.0f;",
+              "                s->z[k][i][1] = 0.0f;",
               "            }",
               "        }",
               "        s->started = 1;",
               "    }",
               "    for (int k = 0; k < 9; ++k) {",
-              "        float v = raw[k];",
+              "        float v = raw[k] - s->x0[k];",
               f"        for (int i = 0; i < {ns}; ++i) {{",
               "            float y = aa_sos[i][0] * v + s->z[k][i][0];",
               "            s->z[k][i][0] = aa_sos[i][1] * v - aa_sos[i][4] * y + s->z[k][i][1];",
               "            s->z[k][i][1] = aa_sos[i][2] * v - aa_sos[i][5] * y;",
               "            v = y;",
               "        }",
-              "        dec[k] = v;",
+              "        dec[k] = v + s->x0[k];",
               "    }",
               "    if (++s->count < MARGNET_DECIMATION) {",
               "        return flags;",

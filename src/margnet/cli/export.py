@@ -1,0 +1,172 @@
+"""``margnet export MODEL [--c DIR] [--onnx PATH] [--chain/--no-chain] [--json PATH]``."""
+
+from __future__ import annotations
+
+import click
+
+from .common import console, json_option, progress
+
+
+def _say(key: str, value) -> None:
+    """One ``key value`` line on stdout (the parseable report)."""
+    if isinstance(value, float):
+        value = f"{value:.4g}"
+    click.echo(f"{key} {value}")
+
+
+@click.command("export")
+@click.argument("model", type=click.Path(dir_okay=False))
+@click.option("--c", "c_dir", type=click.Path(file_okay=False), default=None,
+              help="Write margnet_model.h/.c (and the chain files) into DIR.")
+@click.option("--onnx", "onnx_path", type=click.Path(dir_okay=False), default=None, help="Write an ONNX graph to PATH.")
+@click.option("--onnx-dtype", type=click.Choice(["float32", "float64"]), default="float32", show_default=True,
+              help="Element type of the ONNX graph.")
+@click.option("--chain/--no-chain", default=True, show_default=True,
+              help="Also write the onboard chain (decimation, filters, IMUf, network) with --c.")
+@click.option("--dataset", "dataset_path", type=click.Path(dir_okay=False), default=None,
+              help="Dataset file whose build settings the chain reproduces (default: the model's own, if present).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="DatasetConfig TOML/JSON for the chain instead of a dataset file.")
+@click.option("--raw-rate", "raw_rate_hz", type=float, default=None,
+              help="Raw sensor rate in Hz (default: the dataset's, else 1000).")
+@click.option("--verify/--no-verify", default=True, show_default=True,
+              help="Check the C code (gcc) and the ONNX graph (onnxruntime) against Python.")
+@click.option("--bench/--no-bench", default=True, show_default=True,
+              help="Time the C forward pass, EKF and GRD steps and the chain (gcc -O2).")
+@click.option("--iterations", type=int, default=200000, show_default=True, help="Calls per timing repetition.")
+@json_option
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path, raw_rate_hz, verify, bench,
+           iterations, json_path, quiet):
+    """Export MODEL (a .safetensors model file) to C99 and/or ONNX and report its cost.
+
+    Prints ``key value`` lines: ``parameters``, ``weight_bytes`` (float32), ``flops``
+    (counted from the generated C), the paper's figures, and with --c: ``state_bytes``,
+    the C-vs-Python errors, ns per call on this machine and object sizes (host, and
+    Cortex-M4 when arm-none-eabi-gcc is installed).
+    """
+    from pathlib import Path
+
+    from ..errors import ConfigError
+    from ..nn import Estimator
+    from ..nn import export_c as xc
+    from ..nn import export_chain as xch
+    from ..provenance import code_version, write_json_atomic
+
+    if iterations < 1:
+        raise ConfigError("--iterations must be >= 1")
+    est = Estimator.load(model)
+    cm = xc.model_code(est, source=Path(model).name)
+    summary: dict = {"model": str(model), "arch": est.arch.label, "spec": est.spec, "code_version": code_version(),
+                     "parameters": cm.parameters, "weight_bytes": cm.weight_bytes, "const_bytes": cm.const_bytes,
+                     "flops": cm.flops, "flops_paper_convention": cm.flops_paper, "flops_nn_lean": cm.flops_lean,
+                     "stack_bytes": cm.stack_bytes, "paper": dict(xc.PAPER), "files": []}
+    _say("parameters", cm.parameters)
+    _say("weight_bytes", cm.weight_bytes)
+    _say("flops", cm.flops)
+    _say("flops_paper_convention", cm.flops_paper)
+    _say("flops_nn_lean", cm.flops_lean)
+    _say("const_bytes", cm.const_bytes)
+    _say("stack_bytes", cm.stack_bytes)
+    p = xc.PAPER
+    click.echo(f"paper CFNN2H34 parameters {p['parameters']} weight_bytes {p['weight_bytes']} flops {p['flops']} "
+               f"(network {p['ekf_speedup']:.0%} faster than the EKF, MATLAB)")
+    cc = xc.find_cc()
+    steps = int(bool(c_dir)) * (1 + 2 * verify + bench + 2) + int(bool(onnx_path)) * (1 + verify)
+    with progress(disable=quiet) as bar:
+        task = bar.add_task("export", total=max(steps, 1), info="")
+
+        def step(info: str) -> None:
+            bar.update(task, advance=1, info=info)
+
+        if c_dir:
+            files = dict(cm.files)
+            settings = ch_code = None
+            if chain:
+                settings = xch.settings_for(est, dataset_path, config_path, raw_rate_hz)
+                ch_code = xch.chain_code(est, cm, settings)
+                files.update(ch_code.files)
+                summary["chain"] = {"settings_source": settings.source, "raw_rate_hz": settings.raw_rate_hz,
+                                    "decimation": settings.factor, "rate_hz": settings.rate_hz,
+                                    "antialias": settings.dataset.antialias, "uses": ch_code.uses,
+                                    "state_bytes": ch_code.state_bytes}
+            paths = xc.write_files(files, c_dir)
+            summary["files"] += [str(q) for q in paths]
+            for q in paths:
+                click.echo(f"wrote {q}")
+            step("C files")
+            if ch_code is not None:
+                _say("state_bytes", ch_code.state_bytes)
+                click.echo(f"chain settings: {settings.source}; {settings.raw_rate_hz:g} Hz / {settings.factor} "
+                           f"({settings.dataset.antialias}) -> {settings.rate_hz:g} Hz")
+            if cc is None:
+                console.print("[yellow]no C compiler (gcc) found: C verification, timing and sizes skipped")
+                summary["c_checks"] = "skipped: no gcc"
+            else:
+                if verify:
+                    err = xc.run_selftest(c_dir, cc)
+                    summary["selftest_max_rel_err"] = err
+                    _say("selftest_max_rel_err", f"{err:.2e}")
+                    step("self-test")
+                    if ch_code is not None:
+                        r = xch.verify_chain(est, settings, c_dir, cc=cc)
+                        summary["chain_check"] = r
+                        _say("chain_max_rel_err", f"{r['max_rel_err']:.2e}")
+                        _say("chain_state_bytes_compiled", r["state_bytes"])
+                        if r["max_rel_err"] > xch.CHAIN_RTOL:
+                            raise xc.ExportError(f"C chain differs from Python over {r['seconds']:g} s: "
+                                                 f"relative error {r['max_rel_err']:.2e} > {xch.CHAIN_RTOL:g}")
+                    step("chain check")
+                if bench:
+                    src = xch.bench_source(cm, ch_code, settings or xch.settings_for(est, dataset_path, config_path,
+                                                                                      raw_rate_hz))
+                    t = xc.measure(c_dir, src, cc, iterations)
+                    summary["timing_ns"] = t
+                    for k in ("forward_ns", "ekf_ns", "grd_ns", "chain_raw_ns"):
+                        if k in t:
+                            _say(k, round(t[k], 1))
+                    if t.get("ekf_ns"):
+                        ratio = t["forward_ns"] / t["ekf_ns"]
+                        summary["forward_over_ekf"] = ratio
+                        _say("forward_over_ekf", round(ratio, 2))
+                    step("timing")
+                host = xc.object_report(c_dir, cc)
+                summary["host_objects"] = host
+                for g in ("model", "chain"):
+                    if g in host:
+                        _say(f"host_{g}_text_bytes", host[g]["text"])
+                        _say(f"host_{g}_rodata_bytes", host[g]["rodata"])
+                _say("mutable_globals", len(host["mutable_globals"]))
+                step("host objects")
+                arm = xc.find_cc("arm-none-eabi-gcc")
+                if arm is None:
+                    console.print("[yellow]arm-none-eabi-gcc not found (Debian: apt-get install gcc-arm-none-eabi): "
+                                  "Cortex-M4 sizes skipped")
+                    summary["cortex_m4"] = "skipped: arm-none-eabi-gcc not installed"
+                else:
+                    m4 = xc.object_report(c_dir, arm, xc.PEDANTIC + xc.CORTEX_M4)
+                    summary["cortex_m4"] = m4
+                    for g in ("model", "chain"):
+                        if g in m4:
+                            _say(f"m4_{g}_text_bytes", m4[g]["text"])
+                            _say(f"m4_{g}_rodata_bytes", m4[g]["rodata"])
+                    _say("m4_double_helpers", len(m4["double_helpers"]))
+                step("Cortex-M4 objects")
+        if onnx_path:
+            from ..nn import export_onnx as xo
+
+            q = xo.write_onnx(est, onnx_path, onnx_dtype)
+            summary["files"].append(str(q))
+            summary["onnx"] = {"path": str(q), "dtype": onnx_dtype, "opset": xo.OPSET}
+            click.echo(f"wrote {q}")
+            step("ONNX")
+            if verify:
+                err = xo.check_onnx(est, q, cm.test_in)
+                summary["onnx"]["max_rel_err"] = err
+                _say("onnx_max_rel_err", f"{err:.2e}")
+                tol = xo.ONNX_RTOL if onnx_dtype == "float32" else 1e-12
+                if err > tol:
+                    raise xc.ExportError(f"ONNX graph differs from Python: relative error {err:.2e} > {tol:g}")
+                step("onnxruntime")
+    if json_path:
+        write_json_atomic(json_path, summary)
