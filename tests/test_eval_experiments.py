@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from margnet.dataset import Dataset, DatasetConfig, build_dataset
-from margnet.errors import ConfigError
+from margnet.errors import ConfigError, DataError
 from margnet.evaluate import experiments as ex
 from margnet.evaluate import metrics, report
 from margnet.evaluate.integration import WindowConfig
@@ -88,6 +88,16 @@ def test_tables_4_and_6(tiny, ecfg, paper_results):
     assert md.count("\n") == 2 + 11 and "| AccGyrMagGRDeIMUf (LINEAR) | 16 |" in md
 
 
+def test_task_identity_follows_dataset_content(tiny, ecfg, tmp_path):
+    # the same path rebuilt with another seed (other split) must not hit the old cache entries
+    p = tmp_path / "ds.h5"
+    build_dataset(tiny / "db.h5", p, DatasetConfig(filters=[]), seed=1)
+    a = ex._task(str(p), "Acc", "linear", 0, 0, ecfg, "a")
+    build_dataset(tiny / "db.h5", p, DatasetConfig(filters=[]), seed=2)
+    b = ex._task(str(p), "Acc", "linear", 0, 0, ecfg, "b")
+    assert a.config["dataset"] == b.config["dataset"] and a.key != b.key
+
+
 def test_train_and_score_ols_identity(tiny):
     # for least squares with an intercept, the training r per axis is the multiple correlation sqrt(R^2)
     cfg = {"dataset": str(tiny / "ds.h5"), "spec": "AccGyrMag", "arch": "linear", "hidden": 0, "seed": 0,
@@ -131,8 +141,14 @@ def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, t
     rate = ex.run_rate(str(tiny / "db.h5"), ds_path, ecfg, tiny / "cache", OPTS, res, divisors=(20, 10),
                        arch="linear")
     assert rate["rates_hz"] == [50.0, 100.0]
-    assert Dataset.open(tiny / "cache" / "rate_datasets" / "d020.h5").rate_hz == 50.0
-    assert not (tiny / "cache" / "rate_datasets" / "d010.h5").exists()  # the main dataset serves 100 Hz
+    built = sorted((tiny / "cache" / "rate_datasets").glob("*.h5"))
+    assert [p.name[:5] for p in built] == ["d020-"]  # the main dataset serves 100 Hz
+    assert Dataset.open(built[0]).rate_hz == 50.0
+    with pytest.raises(DataError, match="not built from this database"):
+        other = tmp_path / "other.h5"
+        write_database(other, [_scenario("000_x", 2.0, np.random.default_rng(0))], config={}, seed=0,
+                       earth_field_uT=EARTH_UT)
+        ex.run_rate(str(other), ds_path, ecfg, tiny / "cache", OPTS, res, divisors=(20,), arch="linear")
 
     curves = ex.run_neurons(ds_path, ecfg, tiny / "cache", OPTS, res, archs=("linear",))
     assert curves["linear"]["hidden"] == [10, 30, 50]

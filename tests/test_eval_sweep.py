@@ -125,7 +125,7 @@ def test_dask_worker_that_always_dies_is_reported(tmp_path):
 def test_existing_scheduler_address(tmp_path):
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cl:
         msgs = []
         out = sweep.run_sweep([Task(square, {"x": 6})], tmp_path, SweepOptions(scheduler=cl.scheduler_address,
                               progress=False), log=msgs.append)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,7 @@ import numpy as np
 
 from .. import channels as ch
 from ..errors import ConfigError, DataError
+from ..provenance import config_hash
 from . import metrics
 from .integration import WindowConfig, integrate_window, position_experiment
 from .sweep import SweepOptions, Task, run_sweep
@@ -263,10 +265,28 @@ def model_name(arch: str, hidden: int) -> str:
     return "LINEAR" if arch == "linear" else f"{arch.upper()}H{hidden}"
 
 
+def dataset_id(path: str | Path) -> str:
+    """Content identity of a dataset file from what it records (source database SHA-256, config, seed).
+
+    Part of every task config, so a dataset rebuilt differently at the same path never
+    hits results cached for the old one.
+    """
+    st = Path(path).stat() if Path(path).exists() else None
+    return _dataset_id(str(Path(path).resolve()), st.st_mtime_ns if st else 0, st.st_size if st else 0)
+
+
+@lru_cache(maxsize=64)
+def _dataset_id(path: str, _mtime_ns: int, _size: int) -> str:
+    ds = _open_dataset(path)
+    return config_hash({"source_db_sha256": ds.attrs.get("source_db_sha256"), "config": ds.config,
+                        "seed": ds.seed, "decimation": ds.decimation, "names": ds.names})
+
+
 def _task(dataset: str, spec: str, arch: str, hidden: int, seed: int, ecfg: ExperimentConfig,
           label: str, **extra) -> Task:
     ch.parse(spec)
-    cfg = {"dataset": str(Path(dataset).resolve()), "spec": spec, "arch": arch, "hidden": int(hidden),
+    cfg = {"dataset": str(Path(dataset).resolve()), "dataset_id": dataset_id(dataset), "spec": spec, "arch": arch,
+           "hidden": int(hidden),
            "seed": int(seed), "trainer": ecfg.trainer, "trainer_config": dict(ecfg.trainer_config), **extra}
     return Task(TASK_FN, cfg, label=label)
 
@@ -451,18 +471,24 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
              divisors: Sequence[int] | None = None, spec: str = BEST_SPEC,
              build: Callable[..., None] | None = None, arch: str = "cfnn2") -> dict:
     """Appendix A: the dataset rebuilt at each divisor of the raw rate, CFNN2 trained on each."""
+    from ..dataset import file_sha256
+
     ds = _open_dataset(dataset)
     divisors = list(divisors or ecfg.rate_divisors)
+    sha = file_sha256(database)
+    if ds.attrs.get("source_db_sha256") not in (None, sha):
+        raise DataError(f"dataset {dataset} was not built from this database (SHA-256 differs)", database)
     work = Path(cache_dir) / "rate_datasets"
     paths = {}
     for d in divisors:
-        p = work / f"d{d:03d}.h5"
         if d == ds.decimation:
             paths[d] = dataset
-        else:
-            if not p.exists():
-                (build or _build_at_divisor)(database, str(p), d, ds.config, ds.seed)
-            paths[d] = str(p)
+            continue
+        # named by what defines it, so a changed database or config never reuses a stale file
+        p = work / f"d{d:03d}-{config_hash({'db': sha, 'config': ds.config, 'seed': ds.seed, 'd': d})}.h5"
+        if not p.exists():
+            (build or _build_at_divisor)(database, str(p), d, ds.config, ds.seed)
+        paths[d] = str(p)
     tasks = [_task(paths[d], spec, arch, ecfg.rate_hidden, s, ecfg, f"rate d{d} s{s}")
              for d in divisors for s in ecfg.seeds]
     out = iter(run_sweep(tasks, cache_dir, opts, description="rate"))

@@ -308,8 +308,11 @@ def _connect(opts: SweepOptions, n_tasks: int | None):
             n = opts.n_workers or default_workers()
             if n_tasks is not None:
                 n = min(n, n_tasks)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=opts.dashboard_address or None, env=dict(WORKER_ENV))
+            # the scheduler always serves HTTP (health routes); with no dashboard asked for, put it on a
+            # random port so that it never collides with another cluster's 8787
+            dash = {"dashboard_address": opts.dashboard_address} if opts.dashboard_address else {
+                "dashboard_address": ":0", "scheduler_kwargs": {"dashboard": False}}
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=dict(WORKER_ENV), **dash)
             return Client(cluster), cluster
         except OSError as e:
             raise SweepError(f"cannot reach the Dask scheduler {opts.scheduler or '(local)'}: {e}") from None
