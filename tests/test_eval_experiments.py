@@ -128,6 +128,8 @@ def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, t
     assert res.table7["LINEAR"]["3s"]["sd"] == [0.0, 0.0, 0.0]
     ds = Dataset.open(ds_path)
     assert {w[0] for w in pos["windows"]} <= set(ds.split_names("validation"))
+    te = pos["trajectory_errors"]
+    assert set(te) == {"GRDa", "EKFa", "truth", "LINEAR"} and te["truth"]["ate_m"] < te["EKFa"]["ate_m"]
     tr = pos["traces"][0]
     assert len(tr["t_s"]) == 101 and set(tr["estimates"]) == {"LINEAR", "GRDa", "EKFa"}
     assert tr["estimates"]["LINEAR"]["pos"][0] == pytest.approx(tr["truth"]["pos"][0])  # starts at the true state

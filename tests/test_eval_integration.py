@@ -134,6 +134,14 @@ def test_position_experiment_bias_closed_form():
     np.testing.assert_allclose(g["median_m"]["biased"][1:], np.linalg.norm(bias) * np.array(g["t_s"][1:]) ** 2 / 2,
                                rtol=0.03, atol=2e-3)
     assert g["median_m"]["biased"][0] == 0.0
+    # evo ATE (APE RMSE, no alignment) of a constant bias b: RMS over the window of |b| t^2 / 2;
+    # RTE over 1-s pairs: mean of |b| ((t+1)^2 - t^2) / 2 = |b| (t + 1/2) over the pair starts
+    tt = np.arange(0, 1501) / rate
+    nb = np.linalg.norm(bias)
+    tr = res["trajectory"]["biased"]
+    assert tr["ate_m"] == pytest.approx(np.sqrt(np.mean((nb * tt**2 / 2) ** 2)), rel=0.02)
+    assert tr["rte_m"] == pytest.approx(nb * np.mean(tt[:-100] + 0.5), rel=0.02) and tr["rte_delta_s"] == pytest.approx(1.0)
+    assert res["trajectory"]["truth"]["ate_m"] < 5e-3
     # windows are reported by scenario name and start time, all inside their scenario
     for name, start in res["windows"]:
         assert 0 <= start <= 40 - 15 + 1e-9 and name in scen

@@ -441,8 +441,14 @@ def run_position(dataset: str, paper: Mapping, ecfg: ExperimentConfig, cache_dir
                    "estimates": {name: {k: t_nn[k] for k in ("pos", "vel", "acc")},
                                  **{b: {k: v[::stride].tolist() for k, v in integrate_window(sc, sc[b], k0, m).items()
                                         if k != "t_s"} for b in ("GRDa", "EKFa") if b in methods}}})
+    traj = {m: base["trajectory"][m] for m in methods}
+    runs = [o["position"]["trajectory"]["model"] for o in out]
+    traj[name] = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+    vel = dict(base["table7_vel"])
+    vel[name] = {h: np.mean([o["position"]["table7_vel"]["model"][h] for o in out], axis=0).tolist()
+                 for h in out[0]["position"]["table7_vel"]["model"]}
     results.extra["position"] = {"model": name, "windows": base["windows"], "rate_hz": base["rate_hz"],
-                                 "table7_vel": base["table7_vel"], "growth": growth, "traces": tr}
+                                 "table7_vel": vel, "trajectory_errors": traj, "growth": growth, "traces": tr}
     return results.extra["position"]
 
 

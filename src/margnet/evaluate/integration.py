@@ -53,12 +53,15 @@ class WindowConfig:
         Seed of the window draw.
     curve_step_s : float
         Time step (s) of the stored error-growth curve (Fig. 10); a multiple of the sample period.
+    rte_delta_s : float
+        Pair distance (s) of the relative translation error.
     """
 
     horizons_s: tuple[float, ...] = (5.0, 10.0, 15.0)
     n_windows: int = 100
     seed: int = 0
     curve_step_s: float = 0.1
+    rte_delta_s: float = 1.0
 
     def __post_init__(self):
         if not self.horizons_s or any(h <= 0 for h in self.horizons_s):
@@ -185,8 +188,9 @@ def window_errors(
 
     Returns
     -------
-    dict method -> {"pos": (W, L, 3) m, "vel": (W, L, 3) m/s}
-        Estimated minus true, ``L = window_samples + 1``; row 0 is zero.
+    dict method -> {"pos": (W, L, 3) m, "vel": (W, L, 3) m/s, "pos_est", "pos_ref": (W, L, 3) m}
+        Estimated minus true, ``L = window_samples + 1`` (row 0 is zero), and the estimated
+        and true positions themselves.
     """
     names = list(scenarios)
     L = int(window_samples) + 1
@@ -221,7 +225,7 @@ def window_errors(
         # windows may differ in their (nominally equal) time stamps: integrate each on its own grid
         for w in range(len(windows)):
             vel[w], pos[w] = double_integrate(t_w[w], acc[w], V[w, 0], P[w, 0])
-        out[method] = {"pos": pos - P, "vel": vel - V}
+        out[method] = {"pos": pos - P, "vel": vel - V, "pos_est": pos, "pos_ref": P}
     return out
 
 
@@ -246,7 +250,10 @@ def position_experiment(
         ``rate_hz``, ``horizons_s``, ``n_windows``, ``seed``, ``windows`` (``[name, start_s]``),
         ``table7`` (method -> ``"5s"`` -> median ``|err|`` per axis [x, y, z], m),
         ``table7_vel`` (same for velocity, m/s), ``growth`` (``t_s`` and per-method median
-        Euclidean position error, m).
+        Euclidean position error, m), ``trajectory`` (method -> median over windows of the
+        evo ATE = APE translation RMSE without alignment -- the windows start from the true
+        state, an alignment would hide the drift -- and of the RTE mean over all pairs
+        ``rte_delta_s`` apart, m).
     """
     cfg = cfg or WindowConfig()
     if not scenarios:
@@ -279,12 +286,21 @@ def position_experiment(
         "table7": {},
         "table7_vel": {},
         "growth": {"t_s": (keep / rate).tolist(), "median_m": {}},
+        "trajectory": {},
     }
+    from .trajectory import ape, rte
+
+    delta = max(1, round(cfg.rte_delta_s * rate))
     for method, e in errs.items():
         res["table7"][method] = {_hkey(h): np.median(np.abs(e["pos"][:, s]), axis=0).tolist() for h, s in steps.items()}
         res["table7_vel"][method] = {_hkey(h): np.median(np.abs(e["vel"][:, s]), axis=0).tolist()
                                      for h, s in steps.items()}
         res["growth"]["median_m"][method] = np.median(np.linalg.norm(e["pos"][:, keep], axis=-1), axis=0).tolist()
+        ates = [ape(e["pos_ref"][w], e["pos_est"][w]).stats["rmse"] for w in range(len(windows))]
+        rtes = [rte(e["pos_ref"][w], e["pos_est"][w], delta=min(delta, window_samples)).stats["mean"]
+                for w in range(len(windows))]
+        res["trajectory"][method] = {"ate_m": float(np.median(ates)), "rte_m": float(np.median(rtes)),
+                                     "rte_delta_s": min(delta, window_samples) / rate}
     return res
 
 

@@ -230,6 +230,13 @@ def build_report(results: report.Results, paper: Mapping, figs: Mapping[str, str
                 + report.table7_markdown(results.table7, paper["table7_position_error_m"], names) + "\n")
         if "selected" in t:
             body += report.r_table_markdown(list(t["selected"].values())) + "\n"
+        te = results.extra.get("position", {}).get("trajectory_errors")
+        if te:
+            body += ("evo-style errors over the same windows (median over windows; APE without alignment, the "
+                     "windows start from the true state):\n\n| method | ATE RMSE [m] | RTE mean [m] | RTE Δ [s] |\n"
+                     "|---|---:|---:|---:|\n" + "".join(
+                         f"| {m} | {v['ate_m']:.2f} | {v['rte_m']:.3f} | {v['rte_delta_s']:g} |\n"
+                         for m, v in te.items()) + "\n")
         body += img("fig10", "Fig. 10") + "".join(img(f"fig{k}", f"Fig. {k}") for k in (11, 12, 13))
         secs.append(("Table 7, Figs. 10–13: position by double integration", body))
     if "rate" in t:
