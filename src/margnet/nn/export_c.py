@@ -365,7 +365,7 @@ def model_code(est: Estimator, n_vectors: int = 64, seed: int = 0, source: str |
     test_in, test_out = _test_vectors(est, n_vectors, seed)
     files = {MODEL_H: header, MODEL_C: source_c, SELFTEST_C: _selftest_source(test_in, test_out)}
     flops = count_flops(source_c, "margnet_forward")
-    stack = 4 * (nu + sum(arch.hidden))
+    stack = 4 * (nu + sum(arch.hidden) + net.n_out)  # u, the activations and the output sums
     return CModel(files=files, n_ch=n_ch, n_taps=taps, n_in=n_in, parameters=net.n_params,
                   weight_bytes=4 * net.n_params, const_bytes=const_bytes, flops=flops,
                   flops_paper=flops_per_sample(arch, nk, net.n_out, s_in.enabled, "paper"),
