@@ -57,6 +57,9 @@ def test_reproduce_resumes_and_writes_contract(tiny_db, capsys):
     assert doc["tables"]["selected"]["CFNN2H6"]["paper"] == {"A": 0.878}
     text = (out / "report.md").read_text()
     assert "## Table 7, Figs. 10–13" in text and "![Fig. 10](fig10_error_growth.png)" in text
+    assert doc["extra"]["position"]["traces_file"] == "traces.json" and "traces" not in doc["extra"]["position"]
+    traces = json.loads((out / "traces.json").read_text())
+    assert len(traces) == 1 and traces[0]["t_s"][0] == 0.0 and "CFNN2H6" in traces[0]["estimates"]
     for png in ("fig10_error_growth.png", "fig11_trajectory.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
     # a second run finds the dataset up to date and every task cached: same numbers

@@ -87,7 +87,7 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
     """Run one experiment of the paper on DATASET; writes OUT/report.md, figures and results.json."""
     from ..config import to_dict
     from ..evaluate import report
-    from ..evaluate.reproduce import build_report, run_experiment, write_figures
+    from ..evaluate.reproduce import build_report, run_experiment, write_figures, write_results
 
     t0 = time.perf_counter()
     ecfg = _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine)
@@ -99,7 +99,7 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
     figs = write_figures(results, outp)
     report.write_markdown(outp / "report.md", build_report(results, paper, figs,
                                                            f"Experiment `{name}` on `{dataset}`, {wall:.0f} s."))
-    results.write(outp / "results.json", wall_s=wall)
+    write_results(results, outp, wall)
     click.echo(f"{outp / 'report.md'}")
 
 

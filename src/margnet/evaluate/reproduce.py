@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 from ..config import from_dict, to_dict
 from ..errors import ConfigError, DataError
-from ..provenance import config_hash, write_json_atomic
+from ..provenance import atomic_path, config_hash, write_json_atomic
 from . import experiments as ex
 from . import figures, report
 from .sweep import SweepOptions, session
@@ -320,5 +320,34 @@ def _finish(results: report.Results, paper: Mapping, out: Path, cfg: ReproduceCo
               f"(sd omitted with one seed), next to the paper's and the difference (ours − paper). "
               f"Numbers in `results.json`.")
     report.write_markdown(out / "report.md", build_report(results, paper, figs, header))
-    results.write(out / "results.json", wall_s=wall)
-    return results.to_dict(wall)
+    return write_results(results, out, wall)
+
+
+def _rounded(obj, digits: int = 5):
+    if isinstance(obj, float):
+        return round(obj, digits)
+    if isinstance(obj, list):
+        return [_rounded(v, digits) for v in obj]
+    if isinstance(obj, dict):
+        return {k: _rounded(v, digits) for k, v in obj.items()}
+    return obj
+
+
+def write_results(results: report.Results, out: str | Path, wall: float) -> dict:
+    """``out/results.json`` (every table) and ``out/traces.json`` (the Figs. 11-13 time series).
+
+    The traces are plot data (tens of thousands of samples): they go to their own compact
+    file, rounded to 1e-5 (m, m/s, m/s^2), so that results.json stays small and readable.
+    """
+    out = Path(out)
+    doc = results.to_dict(wall)
+    pos = doc["extra"].get("position")
+    if pos and "traces" in pos:
+        pos = dict(pos)
+        traces = pos.pop("traces")
+        doc["extra"] = {**doc["extra"], "position": {**pos, "traces_file": "traces.json"}}
+        with atomic_path(out / "traces.json") as tmp:
+            tmp.write_text(json.dumps(_rounded(traces), separators=(",", ":")) + "\n")
+    report.validate_results(doc)
+    write_json_atomic(out / "results.json", doc)
+    return doc
