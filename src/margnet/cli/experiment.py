@@ -40,7 +40,7 @@ def _sweep(scheduler, workers, no_dask, retries, fresh, dashboard):
 def _say(msg: str) -> None:
     from .common import console
 
-    console.print(msg, highlight=False)
+    console.print(msg, highlight=False, soft_wrap=True)
 
 
 def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):

@@ -250,7 +250,7 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
     from ..cli.common import console, progress
 
     opts = options or SweepOptions()
-    say = log or (lambda m: console.print(m, highlight=False))
+    say = log or (lambda m: console.print(m, highlight=False, soft_wrap=True))
     tasks = list(tasks)
     cache = Cache(cache_dir)
     results: dict[str, dict] = {}
@@ -341,7 +341,7 @@ def session(opts: SweepOptions, log: Callable[[str], None] | None = None):
     from ..cli.common import console
 
     client, cluster = _connect(opts, None)
-    _announce(client, opts, log or (lambda m: console.print(m, highlight=False)))
+    _announce(client, opts, log or (lambda m: console.print(m, highlight=False, soft_wrap=True)))
     _ACTIVE.append((opts, client))
     try:
         yield client
