@@ -390,3 +390,10 @@ def test_export_cli_errors(trained, tmp_path, capsys):
     assert main(["export", str(tmp_path / "vqf.safetensors"), "--c", str(tmp_path / "c2"), "--no-chain",
                  "--no-verify", "--no-bench", "--quiet"]) == 0
     assert (tmp_path / "c2" / xc.MODEL_C).is_file() and not (tmp_path / "c2" / xch.CHAIN_C).exists()
+    capsys.readouterr()
+    if shutil.which("gcc"):  # without the chain the EKF is still timed in the same build
+        assert main(["export", str(tmp_path / "vqf.safetensors"), "--c", str(tmp_path / "c3"), "--no-chain",
+                     "--iterations", "1000", "--quiet"]) == 0
+        keys = {line.split(" ")[0] for line in capsys.readouterr().out.splitlines()}
+        assert {"forward_ns", "ekf_ns", "grd_ns", "selftest_max_rel_err"} <= keys and "chain_raw_ns" not in keys
+        assert not (tmp_path / "c3" / xch.FILTERS_C).exists()

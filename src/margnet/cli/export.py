@@ -120,7 +120,8 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                 if bench:
                     src = xch.bench_source(cm, ch_code, settings or xch.settings_for(est, dataset_path, config_path,
                                                                                       raw_rate_hz))
-                    t = xc.measure(c_dir, src, cc, iterations)
+                    # the EKF / GRD steps are timed in the same build even when the chain is not exported
+                    t = xc.measure(c_dir, src, cc, iterations, extra_files=xch.filters_files())
                     summary["timing_ns"] = t
                     for k in ("forward_ns", "ekf_ns", "grd_ns", "chain_raw_ns"):
                         if k in t:

@@ -636,17 +636,23 @@ def object_sizes(obj: Path, size_tool: str = "size") -> dict[str, int]:
 
 
 def measure(c_dir: str | Path, bench_source: str, cc: str | None = None, iterations: int = 200000,
-            reps: int = 5) -> dict[str, float]:
+            reps: int = 5, extra_files: dict[str, str] | None = None) -> dict[str, float]:
     """Compile the timing harness ``bench_source`` (with every ``.c`` of ``c_dir``) at -O2 and run it.
 
-    The harness prints ``key value`` lines (ns per call, state bytes); they are returned as floats.
+    ``extra_files`` (name -> text) are built with it without being exported (the filters when
+    the chain is not written). The harness prints ``key value`` lines (ns per call, state
+    bytes); they are returned as floats.
     """
     c_dir = Path(c_dir)
     with tempfile.TemporaryDirectory(prefix="margnet-bench-") as tmp:
         b = Path(tmp) / "margnet_bench.c"
         b.write_text(bench_source)
         srcs = [b] + sorted(p for p in c_dir.glob("*.c") if p.name != SELFTEST_C)
-        exe = compile_c(srcs, Path(tmp) / "bench", c_dir, cc, PEDANTIC)
+        for name, text in (extra_files or {}).items():
+            (Path(tmp) / name).write_text(text)
+            if name.endswith(".c") and not (c_dir / name).exists():
+                srcs.append(Path(tmp) / name)
+        exe = compile_c(srcs, Path(tmp) / "bench", c_dir, cc, (*PEDANTIC, f"-I{tmp}"))
         p = subprocess.run([str(exe), str(int(iterations)), str(int(reps))], capture_output=True, text=True,
                            timeout=300)
     if p.returncode != 0:

@@ -642,6 +642,11 @@ void margnet_ekf_update(margnet_ekf *f, const margnet_ekf_cfg *c, const float gy
 """
 
 
+def filters_files() -> dict[str, str]:
+    """``margnet_filters.h`` / ``.c`` (GRD, EKF, quaternion helpers): the same for every model."""
+    return {FILTERS_H: _FILTERS_H_TEXT, FILTERS_C: _FILTERS_C_TEXT}
+
+
 # --- settings --------------------------------------------------------------------------------
 
 
@@ -1021,7 +1026,7 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
     else:
         c += ["    for (int k = 0; k < MARGNET_N_CH; ++k) {", "        s->in[k] = x[k];", "    }"]
     c += ["    margnet_forward(s->in, acc_world_out);", "    return flags | MARGNET_NEW;", "}", ""]
-    files = {FILTERS_H: _FILTERS_H_TEXT, FILTERS_C: _FILTERS_C_TEXT, CHAIN_H: "\n".join(h), CHAIN_C: "\n".join(c)}
+    files = {**filters_files(), CHAIN_H: "\n".join(h), CHAIN_C: "\n".join(c)}
     return CChain(files=files, state_fields=fields, settings=settings, uses=use)
 
 
@@ -1226,7 +1231,7 @@ def bench_source(model: CModel, chain: CChain | None, settings: ChainSettings, s
         "",
         c_array("vec", vecs).rstrip("\n"),
         c_array("nn_samples", nn).rstrip("\n"),
-        c_array("raw_samples", raw).rstrip("\n"),
+        c_array("raw_samples", raw).rstrip("\n") if chain is not None else "",
         "",
         "static double now_ns(void)",
         "{",
