@@ -276,8 +276,3 @@ def test_compare_positions_and_yaw_offset():
     q_ref = quat_mul(quat_from_euler([0.0, 0.0, 0.7]), q)
     q_ref[3] = np.nan
     assert yaw_offset(q, q_ref) == pytest.approx(0.7, abs=1e-9)
-
-
-def test_later_real_commands_fail_in_one_line(capsys):
-    assert main(["validate", "--help"]) == 2
-    assert "not implemented yet" in capsys.readouterr().err

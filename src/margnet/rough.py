@@ -19,7 +19,7 @@ Pipeline, all causal except the final trajectory smoothing:
    subtracted as bias (``gyro_calib``), as Betaflight's gyro calibration at boot does
    before logging; for a Betaflight log the residual is ~0 and the step changes nothing.
 2. **World acceleration** by gravity decomposition: ``a = R(q) f - g e_up`` with ``g``
-   the mean ``|f|`` over the first ``init_s`` s (``gravity_mps2`` = 0, the default; a
+   the norm of the mean ``f`` over the first ``init_s`` s (``gravity_mps2`` = 0, the default; a
    log starting at rest so calibrates the accelerometer scale along gravity) or a fixed value.
 3. **X, Y**: ``a -> integrate -> HP -> v -> integrate -> HP -> p``: each integration is
    trapezoidal and is followed by a first-order high-pass at ``hp_hz`` = 0.03 Hz
@@ -339,7 +339,9 @@ def rough_estimate(marg: MargRecord, cfg: RoughConfig | None = None) -> RoughRes
             m = MargRecord(t_s=m.t_s, acc_mps2=m.acc_mps2, gyr_rads=m.gyr_rads - bias, mag_uT=m.mag_uT,
                            rate_hz=m.rate_hz, baro_m=m.baro_m, source=m.source)
     q = mahony_attitude(m, cfg)
-    g = cfg.gravity_mps2 if cfg.gravity_mps2 > 0 else float(np.mean(np.linalg.norm(m.acc_mps2[:n0], axis=1)))
+    # |mean f|, not mean |f|: zero-mean vibration at rest (a drone's motors) would bias the mean of the
+    # norms upwards by ~A^2 / 4g (0.2 m/s^2 for 3 m/s^2), which the high-passes turn into a 1 m/s drift
+    g = cfg.gravity_mps2 if cfg.gravity_mps2 > 0 else float(np.linalg.norm(np.mean(m.acc_mps2[:n0], axis=0)))
     a = quat_rotate(q, m.acc_mps2)
     a[:, 2] -= g
     v = hp_integrate(a, fs, cfg.hp_hz)
