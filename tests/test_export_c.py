@@ -16,6 +16,7 @@ from _export_models import chain_model, needs_gcc, task_model
 from margnet import channels as ch
 from margnet.cli import main
 from margnet.dataset import DatasetConfig, build_dataset
+from margnet.filters import EKFConfig, FilterConfig, GRDConfig
 from margnet.filters.synth import synthetic_marg
 from margnet.io.database import write_database
 from margnet.nn import export_c as xc
@@ -226,11 +227,14 @@ CHAIN_CASES = [
     ("AccGyrMagEKFeGRDqEKFaIMUf-MX", "cfnn1", DatasetConfig()),
     ("AccGyrMagGRDeIMUf", "ftdnn", DatasetConfig(rate_hz=50.0, imuf_window=10)),
     ("AccGyrMagGRDeGRDaIMUf", "cfnn2", DatasetConfig(antialias="butter")),
+    ("GyrGRDeEKFqIMUf", "cfnn1", DatasetConfig(filter_config=FilterConfig(
+        ekf=EKFConfig(mag_ref=(0.0, 20.0, -45.0), acc_noise=0.05), grd=GRDConfig(beta=0.2, legacy_c_field=True)))),
 ]
 
 
 @needs_gcc
-@pytest.mark.parametrize("spec,arch,cfg", CHAIN_CASES, ids=["grd-block", "ekf-skip", "ftdnn-50Hz", "butter"])
+@pytest.mark.parametrize("spec,arch,cfg", CHAIN_CASES,
+                         ids=["grd-block", "ekf-skip", "ftdnn-50Hz", "butter", "filter-config"])
 def test_c_chain_matches_python_over_30_s(tmp_path, spec, arch, cfg):
     s = xch.ChainSettings(cfg, 1000.0, "test")
     est = chain_model(spec, arch, settings=s)
