@@ -42,7 +42,12 @@ class LMConfig:
 
 @dataclass
 class FastConfig:
-    """Knobs of the fast trainer (times in s, rates per step)."""
+    """Knobs of the fast trainer (times in s, rates per step).
+
+    ``threads`` is torch's intra-op thread count while training (restored afterwards);
+    1 by default: mini-batch ops are too small to share, and on a busy 2-core machine two
+    threads made an epoch 4x slower (measured: 1.7 vs 6.5 s per 175 000 samples).
+    """
 
     method: Literal["adam", "lbfgs"] = "adam"
     epochs: int = 300
@@ -55,7 +60,7 @@ class FastConfig:
     max_time_s: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
     device: str = "cpu"
-    threads: int | None = None
+    threads: int | None = 1
 
     def __post_init__(self):
         if self.epochs < 1 or self.batch < 1 or self.patience < 1 or self.plateau < 1:

@@ -37,7 +37,15 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
     after every epoch with the current parameter vector.
     """
     cfg = cfg or FastConfig()
+    threads = torch.get_num_threads()
     tn.set_threads(cfg.threads)
+    try:
+        return _train(net, out_gain, train, val, cfg, seed, callback)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
     device = tn.resolve_device(cfg.device)
     dtype = torch.float32 if cfg.dtype == "float32" else torch.float64
     if cfg.method == "lbfgs":

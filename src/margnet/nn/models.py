@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import expit
 
 from ..errors import ConfigError, DataError
 
@@ -152,7 +151,7 @@ class Network:
     def copy(self) -> Network:
         return Network(self.arch, self.n_in, self.n_out, {k: v.copy() for k, v in self.params.items()})
 
-    def forward(self, U: np.ndarray, dtype=np.float64, batch: int = 65536) -> np.ndarray:
+    def forward(self, U: np.ndarray, dtype=np.float64, batch: int = 16384) -> np.ndarray:
         """Processed outputs ``y`` (N, n_out) for processed inputs ``U`` (N, n_in).
 
         Computed in ``dtype`` (float32 is ~2x faster for inference) in batches of
@@ -168,20 +167,33 @@ class Network:
         # cascade net then needs only the (smaller) layer-to-layer products per layer.
         in_layers = [m for m in range(1, self.n_layers + 1) if layer_sources(self.arch, m)[0]]
         W_in = np.concatenate([P[f"IW{m}"] for m in in_layers], axis=0).T.copy()
-        splits = np.cumsum([P[f"IW{m}"].shape[0] for m in in_layers])[:-1]
+        b_in = np.concatenate([P[f"b{m}"] for m in in_layers])
+        edges = np.cumsum([0] + [P[f"IW{m}"].shape[0] for m in in_layers])
+        cols = {m: slice(int(edges[i]), int(edges[i + 1])) for i, m in enumerate(in_layers)}
+        LW = {k: v.T.copy() for k, v in P.items() if k.startswith("LW")}
+        half = dtype(0.5) if isinstance(dtype, type) else np.dtype(dtype).type(0.5)
         for s in range(0, N, batch):
             u = U[s:s + batch].astype(dtype, copy=False)
-            Z_in = dict(zip(in_layers, np.split(u @ W_in, splits, axis=1), strict=True))
+            Z = u @ W_in
+            Z += b_in
             acts: dict[int, np.ndarray] = {}
             for m in range(1, self.n_layers + 1):
                 _, prev = layer_sources(self.arch, m)
-                z = Z_in[m] if m in Z_in else None
+                z = Z[:, cols[m]] if m in cols else None
                 for l in prev:
-                    c = acts[l] @ P[f"LW{m}_{l}"].T
-                    z = c if z is None else z + c
-                z += P[f"b{m}"]
+                    c = acts[l] @ LW[f"LW{m}_{l}"]
+                    if z is None:
+                        z = c + P[f"b{m}"]
+                    else:
+                        z += c
                 if m < self.n_layers:
-                    acts[m] = expit(z, out=z)
+                    # logsig(z) = (1 + tanh(z / 2)) / 2: numpy's tanh is SIMD-vectorised,
+                    # scipy's expit was ~10x slower per element (measured)
+                    a = np.multiply(z, half, out=np.empty_like(z))
+                    np.tanh(a, out=a)
+                    a *= half
+                    a += half
+                    acts[m] = a
                 else:
                     out[s:s + batch] = z
         return out

@@ -68,7 +68,7 @@ def _check_split(data, name: str) -> Split:
 
 def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: str | None = None,
         columns: list[str] | None = None, callback: Callable[[dict], None] | None = None,
-        dataset: dict | None = None) -> tuple[Estimator, object]:
+        dataset: dict | None = None, probe: dict[str, Split] | None = None) -> tuple[Estimator, object]:
     """Train one network.
 
     Parameters
@@ -80,6 +80,8 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     spec, columns : channel spec and column names stored with the model
     callback : called with ``{"epoch", "perf", "vperf", "val_r", "time_s", ...}`` per epoch
     dataset : JSON-ready description of the data source, stored with the model
+    probe : extra ``name -> (X, Y, seg)`` splits whose r(A) the callback record carries as
+        ``"r_<name>"`` (learning curves, benchmarks); they never influence training
 
     Returns
     -------
@@ -112,21 +114,26 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     net = Network(arch, U.shape[1], Y.shape[1])
     initialize(net, np.stack([U.min(axis=0), U.max(axis=0)], axis=1), seed, cfg.init)
     torch.manual_seed(int(seed))
-    probe = net.copy()
+    watch = net.copy()
+    watched = {} if va is None else {"val_r": (va[0], Yv)}
+    for name, split in (probe or {}).items():
+        Xp, Yp, segp = _check_split(split, f"probe split {name!r}")
+        watched[f"r_{name}"] = (delay_embed(s_in.apply(Xp), segp, arch.delays), Yp)
 
     def on_epoch(rec: dict, x) -> None:
         if callback is None:
             return
-        out = dict(rec)
-        if va is not None:
-            probe.set_flat(x.detach().double().cpu().numpy())
-            from ..evaluate.metrics import pearson_r
+        from ..evaluate.metrics import pearson_r
 
-            pred = s_out.reverse(probe.forward(va[0]))
+        out = dict(rec)
+        if watched:
+            watch.set_flat(x.detach().double().cpu().numpy())
+        for key, (Uw, Yw) in watched.items():
+            pred = s_out.reverse(watch.forward(Uw))
             try:
-                out["val_r"] = pearson_r(Yv.ravel(order="F"), pred.ravel(order="F"), "validation r(A)")
+                out[key] = pearson_r(Yw.ravel(order="F"), pred.ravel(order="F"), key)
             except DataError:  # constant prediction early on: r undefined
-                out["val_r"] = float("nan")
+                out[key] = float("nan")
         callback(out)
 
     t0 = time.perf_counter()
