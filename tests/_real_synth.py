@@ -61,3 +61,22 @@ def marg_from_truth(tr, acc_bias=(0.0, 0.0, 0.0), noise=0.0, seed=1, baro_noise_
     baro = tr["pos_m"][:, 2] + baro_noise_m * rng.standard_normal(n)
     return MargRecord(t_s=tr["t_s"].copy(), acc_mps2=sf, gyr_rads=gyr, mag_uT=mag, rate_hz=tr["rate_hz"],
                       baro_m=baro, source="synthetic")
+
+
+def crop_broad(src, dst, pre_s: float = 5.0, dur_s: float = 45.0):
+    """Write a BROAD trial cut to ``dur_s`` seconds from ``pre_s`` before its movement phase as ``.hdf5``."""
+    import h5py
+
+    from margnet.io.broad import read_broad
+
+    tr = read_broad(src)
+    fs = tr.rate_hz
+    k0 = max(0, int(np.argmax(tr.movement)) - int(pre_s * fs))
+    sl = slice(k0, k0 + int(dur_s * fs))
+    with h5py.File(dst, "w") as f:
+        for key, a in (("imu_gyr", tr.marg.gyr_rads), ("imu_acc", tr.marg.acc_mps2), ("imu_mag", tr.marg.mag_uT),
+                       ("opt_quat", tr.opt_quat), ("opt_pos", tr.opt_pos)):
+            f[key] = a[sl]
+        f["movement"] = tr.movement[sl].astype(np.uint8)
+        f["sampling_rate"] = fs
+    return dst
