@@ -300,7 +300,7 @@ def position_experiment(
         rtes = [rte(e["pos_ref"][w], e["pos_est"][w], delta=min(delta, window_samples)).stats["mean"]
                 for w in range(len(windows))]
         res["trajectory"][method] = {"ate_m": float(np.median(ates)), "rte_m": float(np.median(rtes)),
-                                     "rte_delta_s": min(delta, window_samples) / rate}
+                                     "rte_delta_s": round(min(delta, window_samples) / rate, 9)}
     return res
 
 
