@@ -140,7 +140,8 @@ def test_position_experiment_bias_closed_form():
     nb = np.linalg.norm(bias)
     tr = res["trajectory"]["biased"]
     assert tr["ate_m"] == pytest.approx(np.sqrt(np.mean((nb * tt**2 / 2) ** 2)), rel=0.02)
-    assert tr["rte_m"] == pytest.approx(nb * np.mean(tt[:-100] + 0.5), rel=0.02) and tr["rte_delta_s"] == pytest.approx(1.0)
+    assert tr["rte_m"] == pytest.approx(nb * np.mean(tt[:-100] + 0.5), rel=0.02)
+    assert tr["rte_delta_s"] == 1.0
     assert res["trajectory"]["truth"]["ate_m"] < 5e-3
     # windows are reported by scenario name and start time, all inside their scenario
     for name, start in res["windows"]:
