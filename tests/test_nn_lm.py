@@ -142,3 +142,18 @@ def test_large_net_path_dsyrk_equals_plain_product(rng):
     e = (torch.as_tensor(T) - y).reshape(-1)
     np.testing.assert_allclose(jj.numpy(), (J.T @ J).numpy() / e.numel(), rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(je.numpy(), (J.T @ e).numpy() / e.numel(), rtol=1e-10, atol=1e-13)
+
+
+def test_lm_is_deterministic(rng):
+    net, U, T = small_problem(rng, n=150)
+    a = train_lm(net, np.ones(3), (U, T), None, LMConfig(epochs=8, device="cpu"))
+    b = train_lm(net, np.ones(3), (U, T), None, LMConfig(epochs=8, device="cpu"))
+    np.testing.assert_array_equal(a.flat, b.flat)
+    assert [r["mu"] for r in a.history] == [r["mu"] for r in b.history]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error raised without a GPU")
+def test_cuda_request_without_gpu_is_a_config_error(rng):
+    net, U, T = small_problem(rng, n=10)
+    with pytest.raises(ConfigError, match="no CUDA device"):
+        LMTrainer(net, np.ones(3), (U, T), None, LMConfig(device="cuda"))
