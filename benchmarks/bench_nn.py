@@ -95,13 +95,13 @@ def train_lm(data, args) -> dict:
     return {"test_r": r_all(Y, est.predict(X, seg)), "epochs": res.epochs, "stopped": res.stopped, "wall_s": wall}
 
 
-def train_fast(data, target: float, args) -> dict:
+def train_fast(data, target: float, args, method: str = "adam") -> dict:
     """Fast trainer with the test r probed per epoch; time (training clock) to reach ``target``."""
     from margnet.nn import FastConfig, TrainConfig, fit
 
     X, Y, seg = data["test"]
     trace = []
-    cfg = TrainConfig("cfnn2", 34, "fast", fast=FastConfig(max_time_s=args.fast_max_time))
+    cfg = TrainConfig("cfnn2", 34, "fast", fast=FastConfig(method=method, max_time_s=args.fast_max_time))
     t0 = time.perf_counter()
     est, res = fit(data["train"], data["validation"], cfg, seed=args.seed, probe={"test": data["test"]},
                    callback=lambda rec: trace.append((rec["epoch"], rec["time_s"], rec["r_test"])))
@@ -165,6 +165,7 @@ def main() -> None:
     ap.add_argument("--lm-r", type=float, default=None, help="skip the LM run and use this test r(A) as reference")
     ap.add_argument("--fast-max-time", type=float, default=300.0, help="time cap of the fast trainer, s")
     ap.add_argument("--tol", type=float, default=0.005)
+    ap.add_argument("--fast-methods", default="adam", help="comma list: adam, lbfgs")
     ap.add_argument("--inference-samples", type=int, default=2_000_000)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: epoch,lm,fast,inference")
     ap.add_argument("--json", default=None, help="also write the results as JSON")
@@ -197,11 +198,13 @@ def main() -> None:
               f"{lm['wall_s']:.0f} s", flush=True)
     if "fast" not in skip:
         target = (lm_r - args.tol) if lm_r is not None else float("inf")
-        fa = train_fast(data, target, args)
-        res["fast"] = fa
-        hit = "not reached" if fa["time_to_target_s"] is None else f"{fa['time_to_target_s']:.1f} s"
-        print(f"fast (Adam) trained: test r(A) {fa['test_r']:.4f}, {fa['epochs']} epochs, stopped: {fa['stopped']}, "
-              f"{fa['wall_s']:.0f} s; time to LM r - {args.tol} ({target:.4f}): {hit}", flush=True)
+        for method in args.fast_methods.split(","):
+            fa = train_fast(data, target, args, method)
+            res[f"fast_{method}"] = fa
+            hit = "not reached" if fa["time_to_target_s"] is None else f"{fa['time_to_target_s']:.1f} s"
+            print(f"fast ({method}) trained: test r(A) {fa['test_r']:.4f}, {fa['epochs']} epochs, "
+                  f"stopped: {fa['stopped']}, {fa['wall_s']:.0f} s; time to LM r - {args.tol} ({target:.4f}): {hit}",
+                  flush=True)
     if "inference" not in skip:
         inf = inference(data, args.inference_samples)
         res["inference"] = inf

@@ -116,3 +116,11 @@ def test_bad_training_data_is_rejected(task):
         fit((X[4:], Y[4:], seg[4:]), (X[4:14, :3], Y[4:14], None))
     with pytest.raises(ConfigError):
         TrainConfig(arch="rnn")
+
+
+def test_lbfgs_variant_trains(task):
+    tr = tuple(a[:4000] for a in task.arrays("train"))
+    cfg = TrainConfig("cfnn1", 6, "fast", fast=FastConfig(method="lbfgs", epochs=8))
+    est, res = fit(tr, task.arrays("validation"), cfg, seed=0)
+    assert res.history[-1]["perf"] < res.history[0]["perf"] / 10
+    assert evaluate(est, {"test": task.arrays("test")})["test"]["A"] > 0.85
