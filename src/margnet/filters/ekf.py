@@ -10,8 +10,9 @@ bias ``b`` (rad/s).
 * **Correct** (eq. 5): the measurements are the *normalised* accelerometer and magnetometer
   vectors in the sensor frame, predicted as ``R(q)^T g_E`` and ``R(q)^T h_E`` with unit
   references ``g_E = [0, 0, 1]`` (specific force at rest points up) and ``h_E`` = the unit
-  Earth field in ENU with no east component, ``[0, cos(dip), -sin(dip)]``, taken from the
-  first usable magnetometer sample (or ``EKFConfig.mag_ref``). ``Sigma_R`` is
+  Earth field in ENU with no east component, ``[0, cos(dip), -sin(dip)]``, the dip being
+  the angle between the first usable accelerometer and magnetometer samples (or
+  ``EKFConfig.mag_ref``). So the heading is relative to *magnetic* north. ``Sigma_R`` is
   ``diag(sigma_a^2 I3, sigma_m^2 I3)``; unit vectors make it independent of the field
   strength and of the accelerometer scale. Gain ``G = P Psi^T (Psi P Psi^T + Sigma_R)^-1``,
   ``x <- x + G (z - h(x))``, ``P <- (I - G Psi) P``; ``q`` is renormalised afterwards.
@@ -73,11 +74,11 @@ class EKFConfig:
         Earth field direction in ENU (any unit). None: from the first usable sample.
     """
 
-    # defaults: `margnet filters tune` on `margnet simulate --scale quick --seed 1` (docs/filters.md)
-    gyro_noise: float = 0.001
+    # defaults: `margnet filters tune` on `margnet simulate --scale paper --seed 1` (docs/filters.md)
+    gyro_noise: float = 0.1
     bias_noise: float = 1e-6
     acc_noise: float = 0.5
-    mag_noise: float = 1.0
+    mag_noise: float = 0.5
     init_quat_std: float = 0.05
     init_bias_std: float = 0.01
     mag_ref: tuple[float, float, float] | None = None

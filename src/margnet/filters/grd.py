@@ -34,7 +34,7 @@ from .common import (
 )
 
 #: Default gain (rad/s), chosen by ``margnet filters tune`` on simulated data (docs/filters.md).
-DEFAULT_BETA = 0.05
+DEFAULT_BETA = 0.075
 
 
 @dataclass

@@ -39,7 +39,7 @@ class TuneConfig:
     max_scenarios: int = 0  # 0: all
     beta: list[float] = field(default_factory=lambda: [0.005, 0.01, 0.02, 0.033, 0.05, 0.075, 0.1, 0.15, 0.2,
                                                        0.3, 0.5])
-    gyro_noise: list[float] = field(default_factory=lambda: [0.001, 0.003, 0.01, 0.03, 0.1])
+    gyro_noise: list[float] = field(default_factory=lambda: [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0])
     bias_noise: list[float] = field(default_factory=lambda: [1e-6, 1e-5, 1e-4, 1e-3])
     acc_noise: list[float] = field(default_factory=lambda: [0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0])
     mag_noise: list[float] = field(default_factory=lambda: [0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0])
