@@ -89,7 +89,7 @@ def accuracy_checks(seconds: float = 60.0) -> dict:
                       "gyr_abs_rads" if label == "constant_velocity" else "gyr_rel":
                       float(np.abs(sc.marg.gyr_rads).max()) if label == "constant_velocity"
                       else rel(sc.marg.gyr_rads, an.gyr_rads)}
-    cfg = SensorConfig(acc_vib_mps2=(0.0, 0.0), gyr_vib_dps=0.0, gyr_bias_rw_dps_rts=0.0, baro_drift_m_rts=0.0)
+    cfg = SensorConfig().white_noise_only()
     m_static = int(seconds * rate)
     z = np.zeros((m_static, 6))
     static = truth_from_state(np.arange(m_static) / rate, z, z, z, np.tile(hE, (m_static, 1)), rate)

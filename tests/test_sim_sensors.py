@@ -82,7 +82,7 @@ def _static_truth(n=60000, rate=RATE):
 
 def test_noise_density_matches_configuration():
     """Welch one-sided PSD of the measured noise (incl. quantisation) is within 10 % of the configured density."""
-    cfg = SensorConfig(acc_vib_mps2=(0.0, 0.0), gyr_vib_dps=0.0, gyr_bias_rw_dps_rts=0.0, baro_drift_m_rts=0.0)
+    cfg = SensorConfig().white_noise_only()
     truth = _static_truth()
     err = draw_errors(cfg, np.random.default_rng(3))
     m = measure(truth, cfg, err, 7)
@@ -99,9 +99,8 @@ def test_noise_density_matches_configuration():
 
 
 def test_deterministic_part_of_eq3_and_ideal_switch():
-    cfg = SensorConfig(gyr_noise_dps_rthz=0, acc_noise_ug_rthz=0, mag_noise_uT=0, baro_noise_m=0, gyr_bias_rw_dps_rts=0,
-                       baro_drift_m_rts=0, acc_vib_mps2=(0.0, 0.0), gyr_vib_dps=0, gyr_lsb_dps=0, acc_lsb_g=0,
-                       mag_lsb_uT=0)
+    cfg = dataclasses.replace(SensorConfig().white_noise_only(), gyr_noise_dps_rthz=0, acc_noise_ug_rthz=0,
+                              mag_noise_uT=0, baro_noise_m=0, gyr_lsb_dps=0, acc_lsb_g=0, mag_lsb_uT=0)
     truth = _static_truth(n=100)
     truth.gyr_rads[:] = [0.1, -0.2, 0.3]
     err = draw_errors(cfg, np.random.default_rng(1))
@@ -135,7 +134,8 @@ def test_quantisation_saturation_and_random_walk():
 
 
 def test_vibration_is_sensor_side_at_the_motor_frequency():
-    cfg = SensorConfig(acc_noise_ug_rthz=0.0, acc_vib_mps2=(2.0, 2.0), vib_freq_hz=(180.0, 180.0), vib_harmonic=0.0)
+    cfg = dataclasses.replace(SensorConfig().white_noise_only(), acc_noise_ug_rthz=0.0, acc_vib_mps2=(2.0, 2.0),
+                              vib_freq_hz=(180.0, 180.0), vib_harmonic=0.0, vib_motor_spread=0.0)
     truth = _static_truth(n=20000)
     err = draw_errors(cfg, np.random.default_rng(2))
     m = measure(truth, cfg, err, 2)
