@@ -195,3 +195,118 @@ def test_truth_coherent_with_bench_state():
     np.testing.assert_allclose(np.gradient(sc.truth.pos_m, axis=0) * RATE, sc.truth.vel_mps, atol=2e-3)
     np.testing.assert_allclose(np.gradient(sc.truth.vel_mps, axis=0)[1:-1] * RATE, sc.truth.acc_mps2[1:-1], atol=0.05)
     assert sc.meta["tracking_rms"]["max_pos_m"] < 1e-4
+
+
+# --- flight-controller terms --------------------------------------------------------------------------------------
+
+def _quiet(**kw):
+    """Only the terms under test: white-noise-only config without noise or quantisation, plus ``kw``."""
+    base = dataclasses.replace(SensorConfig().white_noise_only(), gyr_noise_dps_rthz=0, acc_noise_ug_rthz=0,
+                               mag_noise_uT=0, baro_noise_m=0, gyr_lsb_dps=0, acc_lsb_g=0, mag_lsb_uT=0)
+    return dataclasses.replace(base, **kw)
+
+
+def test_motor_thrusts_solve_the_x_quad_mixer():
+    from margnet.sim.sensors import motor_thrusts
+
+    cfg = SensorConfig()
+    n = 2000
+    t = np.arange(n) / RATE
+    sf = np.zeros((n, 3))
+    sf[:, 2] = GRAVITY_MPS2 * (1.0 + 0.2 * np.sin(2 * np.pi * t))
+    w = np.column_stack([0.3 * np.sin(3 * t), 0.2 * np.cos(2 * t), 0.1 * t])  # slow: no motor saturates
+    tm = motor_thrusts(sf, w, RATE, cfg)
+    np.testing.assert_allclose(tm.sum(1), sf[:, 2], rtol=1e-12)
+    J = np.asarray(cfg.inertia_per_mass_m2)
+    wd = np.gradient(w, 1 / RATE, axis=0)
+    tau = J * wd + np.cross(w, J * w)
+    d = cfg.arm_m / np.sqrt(2)
+    np.testing.assert_allclose(d * (tm[:, 0] - tm[:, 1] - tm[:, 2] + tm[:, 3]), tau[:, 0], atol=1e-10)
+    np.testing.assert_allclose(-d * (tm[:, 0] + tm[:, 1] - tm[:, 2] - tm[:, 3]), tau[:, 1], atol=1e-10)
+    np.testing.assert_allclose(cfg.yaw_moment_m * (-tm[:, 0] + tm[:, 1] - tm[:, 2] + tm[:, 3]), tau[:, 2], atol=1e-10)
+    hover = motor_thrusts(_static_truth(n=10).sf_mps2, np.zeros((10, 3)), RATE, cfg)
+    np.testing.assert_allclose(hover, GRAVITY_MPS2 / 4)
+    # a violent roll acceleration at low thrust drives one side to zero (motors cannot pull)
+    w_flip = np.column_stack([300.0 * t, 0 * t, 0 * t])  # 300 rad/s^2 roll acceleration
+    low = motor_thrusts(np.tile([0, 0, 0.15 * GRAVITY_MPS2], (n, 1)), w_flip, RATE, cfg)
+    assert low.min() == 0.0 and np.all(low >= 0)
+
+
+def test_motor_interference_closed_form_at_hover_and_full_throttle():
+    cfg = _quiet(mag_motor_full_uT=(30.0, 30.0), mag_motor_jitter=0.0, mag_odr_hz=0.0)
+    truth = _static_truth(n=500)
+    err = draw_errors(cfg, np.random.default_rng(4))
+    assert np.linalg.norm(err.motor_field_uT.sum(0)) == pytest.approx(30.0)
+    m = measure(truth, cfg, err, 1)
+    board = (truth.mag_uT @ err.soft_iron.T + err.hard_iron_uT) @ err.mag_T.T + err.mag_bias_uT
+    want = err.thrust_to_weight ** -1.5 * err.motor_field_uT.sum(0) @ err.mag_T.T  # u_i = (1 / TW)^1.5 at hover
+    np.testing.assert_allclose(m.mag_uT - board, np.tile(want, (500, 1)), atol=1e-9)
+    full = _static_truth(n=500)
+    full.sf_mps2[:, 2] = err.thrust_to_weight * GRAVITY_MPS2
+    m_full = measure(full, cfg, err, 1)
+    np.testing.assert_allclose(np.linalg.norm((m_full.mag_uT - board) @ np.linalg.inv(err.mag_T).T, axis=1), 30.0)
+    # with jitter the interference fluctuates around the same mean, with the configured relative RMS
+    jit = dataclasses.replace(cfg, mag_motor_jitter=0.2)
+    m_j = measure(_static_truth(n=20000), jit, err, 2)
+    dev = (m_j.mag_uT - board[0]) @ np.linalg.inv(err.mag_T).T
+    np.testing.assert_allclose(dev.mean(0), want @ np.linalg.inv(err.mag_T).T, atol=0.1 * np.linalg.norm(want))
+    assert 0.05 < np.linalg.norm(dev - dev.mean(0), axis=1).mean() / np.linalg.norm(want) < 0.3
+
+
+def test_magnetometer_output_data_rate_hold():
+    cfg = _quiet(mag_noise_uT=0.2, mag_odr_hz=75.0)
+    m = measure(_static_truth(n=4000), cfg, draw_errors(cfg, np.random.default_rng(0)), 3)
+    changes = np.count_nonzero(np.any(np.diff(m.mag_uT, axis=0) != 0, axis=1))
+    assert changes == pytest.approx(4.0 * 75, abs=2)  # one new value per 13.3 ms
+    runs = np.diff(np.flatnonzero(np.any(np.diff(m.mag_uT, axis=0) != 0, axis=1)))
+    assert set(runs.tolist()) <= {13, 14}
+
+
+def test_temperature_drift_and_g_sensitivity_closed_form():
+    cfg = _quiet(temp_rise_C=(10.0, 10.0), temp_tau_s=(2.0, 2.0), gyr_temp_coeff_dps_per_C=0.1,
+                 acc_temp_coeff_mg_per_C=(0.5, 0.5, 0.86), gyr_g_sens_dps_per_g=0.1)
+    truth = _static_truth(n=10000)
+    truth.sf_mps2[:, 0] = np.linspace(-20, 20, 10000)  # varying specific force on the static bench
+    err = draw_errors(cfg, np.random.default_rng(6))
+    m = measure(truth, cfg, err, 1)
+    dT = 10.0 * (1 - np.exp(-truth.t_s / 2.0))[:, None]
+    np.testing.assert_allclose(m.gyr_rads, err.gyr_bias_rads + dT * err.gyr_temp_rads_per_C
+                               + truth.sf_mps2 @ err.gyr_gsens.T, atol=1e-12)
+    np.testing.assert_allclose(m.acc_mps2, truth.sf_mps2 @ err.acc_T.T + err.acc_bias_mps2
+                               + dT * err.acc_temp_mps2_per_C, atol=1e-12)
+    g_sens = np.degrees(np.abs(err.gyr_gsens).max()) * GRAVITY_MPS2
+    assert 0.0 < g_sens <= 0.1
+    assert np.abs(err.acc_temp_mps2_per_C[:2]).max() <= 0.5e-3 * GRAVITY_MPS2
+
+
+def test_mount_transmissibility_closed_form():
+    from scipy.signal import freqz
+
+    from margnet.sim.sensors import mount_filter
+
+    for f0, z in ((60.0, 0.1), (110.0, 0.3)):
+        b, a = mount_filter(RATE, f0, z)
+        _, h = freqz(b, a, worN=[0.0, f0], fs=RATE)
+        assert abs(h[0]) == pytest.approx(1.0, abs=1e-9)  # rigid at DC
+        # base-excitation transmissibility at resonance: sqrt(1 + (2z)^2) / (2z) (pre-warped: exact at f0)
+        assert abs(h[1]) == pytest.approx(np.sqrt(1 + 4 * z * z) / (2 * z), rel=1e-6)
+    with pytest.raises(ConfigError, match="mount_freq_hz"):
+        mount_filter(RATE, 600.0, 0.2)
+
+
+def test_broadband_vibration_rms_scales_with_thrust_and_stays_above_the_frame_mode():
+    cfg = _quiet(acc_vib_broadband_mps2=(3.0, 3.0), frame_mode_hz=(120.0, 120.0))
+    err = draw_errors(cfg, np.random.default_rng(8))
+    rms = []
+    for k in (1.0, 2.0):
+        truth = _static_truth(n=60000)
+        truth.sf_mps2[:, 2] *= k
+        m = measure(truth, cfg, err, 5)
+        e = m.acc_mps2 - (truth.sf_mps2 @ err.acc_T.T + err.acc_bias_mps2)
+        rms.append(e @ np.linalg.inv(err.acc_T).T)
+        assert np.abs(truth.acc_mps2).max() == 0.0  # sensor-side only
+    r1 = np.sqrt(np.mean(rms[0] ** 2, axis=0))
+    np.testing.assert_allclose(r1, 3.0, rtol=0.05)
+    np.testing.assert_allclose(np.sqrt(np.mean(rms[1] ** 2, axis=0)), 2 * r1, rtol=1e-9)
+    f, p = welch(rms[0], fs=RATE, nperseg=4096, axis=0)
+    assert p[f < 20].sum() / p.sum() < 0.01  # below the frame mode the frame is rigid: no relative vibration
