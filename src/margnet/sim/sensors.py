@@ -24,7 +24,7 @@ true motion, i.e. the database truth, contains none of them):
   frequency ``f_vib sqrt(t_i / t_hover)`` (rpm ~ sqrt(thrust)) plus a 2nd harmonic, amplitude
   ~ thrust (imbalance force ~ rpm^2), a small per-motor rpm offset (beating); plus
   **broadband** frame vibration seen through the soft mount's base-excitation transmissibility
-  ``(2 z w0 s + w0^2) / (s^2 + 2 z w0 s + w0^2)`` (resonance 50-120 Hz: it amplifies there and
+  ``(2 z w0 s + w0^2) / (s^2 + 2 z w0 s + w0^2)`` (resonance 60-150 Hz: it amplifies there and
   isolates above); the frame vibrates elastically only above its first bending mode (80-150 Hz,
   below it the frame moves rigidly, which is truth), RMS ~ thrust. Both on the accelerometer and
   (rocking modes) the gyro.
@@ -98,15 +98,15 @@ class SensorConfig:
     acc_bias_mps2: float = 0.1
     acc_scale: float = 0.03
     acc_cross_axis: float = 0.02
-    acc_vib_mps2: tuple[float, float] = (1.0, 4.0)  # motor-tone amplitude at hover thrust
-    acc_vib_broadband_mps2: tuple[float, float] = (1.5, 4.5)  # broadband RMS at hover thrust
+    acc_vib_mps2: tuple[float, float] = (1.0, 3.0)  # motor-tone amplitude at hover thrust
+    acc_vib_broadband_mps2: tuple[float, float] = (0.5, 2.0)  # broadband RMS at hover thrust
     acc_temp_coeff_mg_per_C: tuple[float, float, float] = (0.5, 0.5, 0.86)  # zero-g drift per axis
     vib_freq_hz: tuple[float, float] = (100.0, 250.0)  # motor rotation frequency at hover
     vib_harmonic: float = 0.3
     vib_motor_spread: float = 0.03  # per-motor rpm offset (relative, uniform +-)
     frame_mode_hz: tuple[float, float] = (80.0, 150.0)  # first elastic mode of the frame
-    mount_freq_hz: tuple[float, float] = (50.0, 120.0)  # soft-mount resonance
-    mount_damping: tuple[float, float] = (0.1, 0.3)  # its damping ratio
+    mount_freq_hz: tuple[float, float] = (60.0, 150.0)  # soft-mount resonance
+    mount_damping: tuple[float, float] = (0.15, 0.3)  # its damping ratio
     # board temperature during the flight
     temp_rise_C: tuple[float, float] = (3.0, 15.0)
     temp_tau_s: tuple[float, float] = (60.0, 300.0)

@@ -46,7 +46,9 @@ from .sensors import SensorConfig, draw_errors, measure
 
 #: scale presets: total duration (s), scenario duration range (s), minimum scenario count
 PRESETS: dict[str, dict] = {
-    "quick": {"total_duration_s": 300.0, "duration_range_s": (20.0, 40.0), "min_scenarios": 8},
+    # quick: 15 scenarios of 20 s (the shortest that holds a 15-s evaluation window), two or more per class,
+    # so a seeded 70/15/15 split rarely leaves a class out of training (docs/sim.md)
+    "quick": {"total_duration_s": 300.0, "duration_range_s": (20.0, 24.0), "min_scenarios": 15},
     "paper": {"total_duration_s": 2500.0, "duration_range_s": (30.0, 180.0), "min_scenarios": 25},
 }
 DEFAULT_CLASSES = ("hover", "random", "elevation", "roll", "flip", "loop", "mixed")
