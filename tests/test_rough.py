@@ -276,3 +276,20 @@ def test_compare_positions_and_yaw_offset():
     q_ref = quat_mul(quat_from_euler([0.0, 0.0, 0.7]), q)
     q_ref[3] = np.nan
     assert yaw_offset(q, q_ref) == pytest.approx(0.7, abs=1e-9)
+
+
+def test_gyro_calibration_sees_through_motor_vibration():
+    # at rest on running motors: 120 Hz vibration of 0.06 rad/s on the gyro and 2 m/s^2 on the accelerometer
+    tr = truth(10.0, 1000.0, rest_s=3.0, seed=4)
+    m = marg_from_truth(tr)
+    t = m.t_s
+    bias = np.array([0.01, -0.02, 0.015])
+    vib = np.sin(2 * np.pi * 120.0 * t)[:, None]
+    gyr = m.gyr_rads + bias + 0.06 * vib * [1.0, 0.7, 0.4]
+    acc = m.acc_mps2 + 2.0 * vib * [0.6, 1.0, 0.3]
+    rec = MargRecord(t_s=t, acc_mps2=acc, gyr_rads=gyr, mag_uT=m.mag_uT, rate_hz=1000.0)
+    res = rough_estimate(rec, RoughConfig())
+    np.testing.assert_allclose(res.meta["gyro_bias_rads"], bias, atol=2e-3)
+    # |mean f|: the vibration does not bias gravity (mean |f| would be ~0.07 m/s^2 high)
+    assert abs(res.meta["gravity_mps2"] - 9.81) < 0.01
+    assert rough_estimate(rec, RoughConfig(rest_lpf_hz=0.0)).meta["gyro_bias_rads"] is None  # raw std 0.04 > 0.02

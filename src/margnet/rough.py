@@ -15,7 +15,8 @@ Pipeline, all causal except the final trajectory smoothing:
    accelerometer / magnetometer reading over the first ``init_s`` seconds (TRIAD; yaw = 0
    without a magnetometer). Quaternion update: exact exponential of the corrected mean
    rate over the step (gyro averaged over its two ends).
-   When that window is at rest (gyro std below ``rest_gyro_std_rads``) its mean gyro is
+   When that window is at rest (std of the gyro low-passed at ``rest_lpf_hz`` below
+   ``rest_gyro_std_rads``: vibration is not motion) its mean gyro is
    subtracted as bias (``gyro_calib``), as Betaflight's gyro calibration at boot does
    before logging; for a Betaflight log the residual is ~0 and the step changes nothing.
 2. **World acceleration** by gravity decomposition: ``a = R(q) f - g e_up`` with ``g``
@@ -69,6 +70,7 @@ class RoughConfig:
     init_s: float = 0.5
     gyro_calib: bool = True
     rest_gyro_std_rads: float = 0.02
+    rest_lpf_hz: float = 5.0
     gravity_mps2: float = 0.0
     hp_hz: float = 0.03
     z_hz: float = 2.0
@@ -79,7 +81,8 @@ class RoughConfig:
         for k in ("kp", "init_s", "hp_hz", "z_hz", "out_rate_hz"):
             if not getattr(self, k) > 0:
                 raise ValueError(f"{k} must be positive")
-        for k in ("ki", "acc_lpf_hz", "gravity_mps2", "smooth_hz", "spin_rate_limit_dps", "rest_gyro_std_rads"):
+        for k in ("ki", "acc_lpf_hz", "gravity_mps2", "smooth_hz", "spin_rate_limit_dps", "rest_gyro_std_rads",
+                  "rest_lpf_hz"):
             if getattr(self, k) < 0:
                 raise ValueError(f"{k} must be >= 0")
         if not 0 <= self.acc_gate[0] < self.acc_gate[1]:
@@ -334,7 +337,12 @@ def rough_estimate(marg: MargRecord, cfg: RoughConfig | None = None) -> RoughRes
     bias = None
     if cfg.gyro_calib and n0 >= 10:
         g0 = np.asarray(m.gyr_rads[:n0], dtype=float)
-        if float(np.max(np.std(g0, axis=0))) < cfg.rest_gyro_std_rads:
+        g_test = g0
+        if 0 < cfg.rest_lpf_hz < 0.25 * fs and n0 > 30:
+            # rest = no body motion: motor vibration (tens to hundreds of Hz, zero mean) is not motion,
+            # so the test looks at the low-passed rate; the bias is still the raw mean
+            g_test = sosfiltfilt(butter(2, cfg.rest_lpf_hz, fs=fs, output="sos"), g0, axis=0)
+        if float(np.max(np.std(g_test, axis=0))) < cfg.rest_gyro_std_rads:
             bias = g0.mean(axis=0)
             m = MargRecord(t_s=m.t_s, acc_mps2=m.acc_mps2, gyr_rads=m.gyr_rads - bias, mag_uT=m.mag_uT,
                            rate_hz=m.rate_hz, baro_m=m.baro_m, source=m.source)
