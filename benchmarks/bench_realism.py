@@ -4,7 +4,7 @@ Runs, for one simulator configuration (``--config sim.toml``, default: the shipp
 
     margnet simulate --scale S --seed K [--config C] --out OUT/db.h5
     margnet dataset build OUT/db.h5 --out OUT/ds.h5 --seed 0
-    # test-split r of Acc, GRDa, EKFa, VQFa and of ANGa = R(q_true) Acc - g (the true-attitude
+    # test-split (and all-scenario) r of Acc, GRDa, EKFa, VQFa and of ANGa = R(q_true) Acc - g (the true-attitude
     # ceiling of eq. 7), attitude RMSE (tilt / heading) of each filter, RMS of the NN-rate
     # accelerometer error in the world frame (what no attitude can remove)
     margnet train OUT/ds.h5 --arch cfnn2 --hidden 34 --inputs AccGyrMagGRDeIMUf --trainer fast   (--train)
@@ -100,6 +100,7 @@ def main(argv=None) -> int:
         res["wall_s"]["dataset"] = _run([MARGNET, "dataset", "build", str(db), "--out", str(ds), "--seed", "0",
                                          "--quiet"])
     res["test"] = score(ds)
+    res["all"] = score(ds, "all")  # no training involved: every scenario is a fair test of the baselines
     if a.train:
         for tag, arch, hid, spec in (("CFNN2H34", "cfnn2", 34, "AccGyrMagGRDeIMUf"),
                                      ("ref_CFNN1H18_AccGyrMagANGe", "cfnn1", 18, "AccGyrMagANGe")):

@@ -115,3 +115,17 @@ def test_database_stats_and_figure(tmp_path, tiny, capsys):
         acc = np.concatenate([db.array(n, "truth/acc_mps2") for n in db.names])
     np.testing.assert_allclose(s["acc_std_mps2"], acc.std(0), atol=1e-3)
     assert main(["database", "stats", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_quick_plan_has_every_class_at_least_twice():
+    """The quick preset is representative: 15 scenarios of >= 20 s, every class twice or more, any seed."""
+    from collections import Counter
+
+    from margnet.sim.simulate import plan
+
+    for seed in range(5):
+        tasks = plan(SimConfig(scale="quick"), seed)
+        assert len(tasks) == 15 and sum(t.duration_s for t in tasks) == pytest.approx(300.0)
+        assert min(t.duration_s for t in tasks) >= 20.0
+        counts = Counter(t.kind for t in tasks)
+        assert set(counts) == set(SimConfig().classes) and min(counts.values()) >= 2

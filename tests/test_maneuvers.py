@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from margnet.errors import ConfigError
-from margnet.frames import G_WORLD_MPS2, GRAVITY_MPS2, quat_from_euler, quat_rotate_inv
+from margnet.frames import G_WORLD_MPS2, GRAVITY_MPS2, quat_from_euler, quat_rotate_inv, wrap_angle
 from margnet.io.trajectory import read_trajectories, write_trajectories
 from margnet.maneuvers import KINDS, ManeuverConfig, flat_attitude, generate, resample, septic
 
@@ -155,3 +155,21 @@ def test_trajectory_file_roundtrip_and_resample(tmp_path):
     assert low.rate_hz == 250.0 and low.n == 1250
     np.testing.assert_allclose(low.q_d, tr.q_d[::4][: low.n], atol=1e-9)
     np.testing.assert_allclose(low.qd_d, tr.qd_d[::4][: low.n], atol=1e-5)
+
+
+def test_tilt_gain_diagnostic_scales_cruise_tilt_and_keeps_aerobatics():
+    """tilt_gain < 1 (the paper-replay emulation) scales flat roll/pitch; loops and flips keep their angles."""
+    ref = generate("mixed", 60.0, 3, ManeuverConfig())
+    half = generate("mixed", 60.0, 3, ManeuverConfig(tilt_gain=0.5))
+    level = generate("random", 30.0, 5, ManeuverConfig(tilt_gain=0.0))
+    np.testing.assert_array_equal(half.q_d[:, :3], ref.q_d[:, :3])  # the same path, only the attitude differs
+    np.testing.assert_allclose(half.q_d[:, 5], ref.q_d[:, 5], atol=1e-9)
+    cruise = ~_flip_mask(ref, pad_s=0.6, kinds=("flip", "loop"))
+    # after a flip the unwrapped angles carry 2 pi: compare wrapped
+    np.testing.assert_allclose(wrap_angle(half.q_d[cruise, 3:5]), 0.5 * wrap_angle(ref.q_d[cruise, 3:5]), atol=2e-3)
+    aero = _flip_mask(ref, kinds=("flip", "loop")) & ~_flip_mask(ref, pad_s=-0.6, kinds=("transit", "cruise"))
+    assert aero.any()
+    np.testing.assert_allclose(np.abs(half.q_d[aero, 3:5]).max(), np.abs(ref.q_d[aero, 3:5]).max(), rtol=0.02)
+    assert np.abs(level.q_d[:, 3:5]).max() < 1e-6
+    with pytest.raises(ConfigError, match="tilt_gain"):
+        ManeuverConfig(tilt_gain=1.5)

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
+from scipy.ndimage import uniform_filter1d
 
 from .errors import ConfigError
 from .frames import GRAVITY_MPS2
@@ -70,6 +71,11 @@ class ManeuverConfig:
     loop_speed_mps: tuple[float, float] = (7.0, 11.0)
     knot_spacing_s: tuple[float, float] = (0.35, 1.2)
     fit_knot_hz: float = 100.0
+    # 1 = physical (differential flatness). < 1 scales the flat roll / pitch of cruise, climb and transit
+    # segments: a *diagnostic* emulation of the paper's replayed rough attitude (an accelerometer-corrected
+    # estimate that lags the true tilt), which leaves part of the acceleration in the body-frame specific
+    # force. Not a quadcopter; see docs/sim.md.
+    tilt_gain: float = 1.0
 
     def __post_init__(self):
         if not 0 < self.intensity <= 2:
@@ -93,6 +99,8 @@ class ManeuverConfig:
             raise ConfigError(f"maneuvers.flip_thrust_g must be in (0, 1), got {self.flip_thrust_g}")
         if self.max_acc_mps2 < 1.3 * G:
             raise ConfigError("maneuvers.max_acc_mps2 must be >= 1.3 g (loops need it)")
+        if not 0 <= self.tilt_gain <= 1:
+            raise ConfigError(f"maneuvers.tilt_gain must be in [0, 1], got {self.tilt_gain}")
 
 
 @dataclass
@@ -482,7 +490,7 @@ def generate(kind: str, duration_s: float, seed, cfg: ManeuverConfig | None = No
     n = int(round(duration_s * rate_hz))
     dt = gen.dt
     # concatenate: each segment's first sample is the previous one's end, so drop it
-    acc, vel, pos, yaw, rp, flat = [], [], [], [], [], []
+    acc, vel, pos, yaw, rp, flat, gain = [], [], [], [], [], [], []
     p = np.asarray(p0, dtype=float)
     log = []
     t_cur = 0.0
@@ -496,11 +504,16 @@ def generate(kind: str, duration_s: float, seed, cfg: ManeuverConfig | None = No
         m = s.acc[sl].shape[0]
         rp.append(np.zeros((m, 2)) if s.rp is None else s.rp[sl])
         flat.append(np.full(m, s.rp is None))
+        gain.append(np.full(m, 1.0 if s.kind in ("loop", "flip") else cfg.tilt_gain))
         log.append({"kind": s.kind, "t0_s": round(t_cur, 6), **s.info})
         t_cur += m * dt
     acc, vel, pos = (np.concatenate(a)[:n] for a in (acc, vel, pos))
-    yaw, rp, flat = (np.concatenate(a)[:n] for a in (yaw, rp, flat))
+    yaw, rp, flat, gain = (np.concatenate(a)[:n] for a in (yaw, rp, flat, gain))
     roll, pitch = flat_attitude(acc, vel, yaw, gen.drag)
+    if cfg.tilt_gain != 1.0:
+        # 0.5-s moving average: the gain changes smoothly where loops and flips begin and end
+        gain = uniform_filter1d(gain, max(int(0.5 * rate_hz), 1), mode="nearest")
+        roll, pitch = gain * roll, gain * pitch
     roll = np.where(flat, roll, rp[:, 0])
     pitch = np.where(flat, pitch, rp[:, 1])
     q = np.column_stack([pos, np.unwrap(roll), np.unwrap(pitch), yaw])
