@@ -350,7 +350,10 @@ def _tones(t_motor, err: SensorErrors, rate_hz: float, harmonic: float) -> np.nd
     ph = err.vib_motor_phase if err.vib_motor_phase is not None else np.zeros((4, 2, 3))
     for i in range(4):
         phase = 2 * np.pi * np.cumsum(err.vib_freq_hz * (1 + offs[i]) * np.sqrt(rel[:, i])) / rate_hz
-        w = np.sin(phase[:, None] + ph[i, 0]) + harmonic * np.sin(2 * phase[:, None] + ph[i, 1])
+        # sin(p + a) and sin(2p + a) per axis from one sin / cos of p (angle addition, double angle)
+        s1, c1 = np.sin(phase)[:, None], np.cos(phase)[:, None]
+        s2, c2 = 2 * s1 * c1, 1 - 2 * s1 * s1
+        w = s1 * np.cos(ph[i, 0]) + c1 * np.sin(ph[i, 0]) + harmonic * (s2 * np.cos(ph[i, 1]) + c2 * np.sin(ph[i, 1]))
         out += 0.5 * rel[:, i:i + 1] * w
     return out * err.vib_axis
 
