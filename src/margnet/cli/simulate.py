@@ -15,14 +15,21 @@ default config with units. Sections:
   top level    scale, total_duration_s, duration_range_s, min_scenarios, classes, rate_hz
   [maneuvers]  intensity, max_speed_mps, max_acc_mps2, max_down_acc_mps2,
                max_yaw_rate_rads, drag_coeff (1/s range), flip_thrust_g,
-               flip_duration_s, loop_speed_mps, knot_spacing_s, fit_knot_hz
+               flip_duration_s, loop_speed_mps, knot_spacing_s, fit_knot_hz,
+               tilt_gain (diagnostic, 1 = flat)
   [bench]      links.<joint> (mass_kg, com_m, inertia_kgm2), static_friction,
                viscous_friction, friction_vel, bandwidth_rads, control (pid_ff|pid),
                model_error, substeps, gravity_mps2
   [sensors]    ideal, gyr_* / acc_* / mag_* (noise, range, lsb, bias, scale,
-               cross_axis), gyr_bias_rw_dps_rts, acc_vib_mps2, vib_freq_hz,
-               vib_harmonic, gyr_vib_dps, soft_iron, hard_iron_uT, baro_noise_m,
-               baro_drift_m_rts
+               cross_axis), gyr_bias_rw_dps_rts, soft_iron, hard_iron_uT,
+               baro_noise_m, baro_drift_m_rts; flight terms: vibration
+               (acc_vib_mps2, gyr_vib_dps, vib_freq_hz, vib_harmonic,
+               vib_motor_spread, acc/gyr_vib_broadband_*, frame_mode_hz,
+               mount_freq_hz, mount_damping), gyr_g_sens_dps_per_g, temperature
+               drift (gyr/acc_temp_coeff_*, temp_rise_C, temp_tau_s), mag_odr_hz,
+               motor-current field (mag_motor_full_uT, mag_motor_spread,
+               mag_motor_jitter, motor_jitter_hz, thrust_to_weight, arm_m,
+               inertia_per_mass_m2, yaw_moment_m)
   [magnetic]   total_uT, inclination_deg, declination_deg, disturbed_share,
                dipoles, dipole_peak_uT, dipole_distance_m, bursts_per_min,
                burst_uT, burst_duration_s
