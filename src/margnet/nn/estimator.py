@@ -125,7 +125,7 @@ class Estimator:
         self._fused[key] = net
         return net
 
-    def predict(self, X, seg=None, dtype=np.float64, batch: int = 65536) -> np.ndarray:
+    def predict(self, X, seg=None, dtype=np.float64, batch: int = 8192) -> np.ndarray:
         """External acceleration (N, 3), m/s^2 world ENU, for raw inputs ``X`` (N, n_in).
 
         Parameters

@@ -163,24 +163,30 @@ class Network:
         dtype = np.dtype(dtype)
         N = U.shape[0]
         out = np.empty((N, self.n_out), dtype=dtype)
-        # All sources live side by side in one buffer S = [u | a1 | a2 | ...]: a cascade
+        # All sources live side by side in one buffer S = [u | t1 | t2 | ...]: a cascade
         # layer's sources are then a prefix of S and each layer is one GEMM against its
         # stacked weights [IW_m, LW_m,1, ...]^T (25 % faster than a GEMM per weight, measured).
+        # Hidden layers store t = tanh(z / 2), since logsig(z) = (1 + t) / 2: the halvings and
+        # the affine map are folded into the weights (W_l -> W_l / 2 on t-sources plus a bias
+        # term, everything / 2 for hidden targets), so a layer costs a GEMM, a bias add and a
+        # tanh -- numpy's tanh is SIMD-vectorised, scipy's expit was ~10x slower (measured).
         sizes = [*self.arch.hidden, self.n_out]
         offs = np.cumsum([self.n_in, *sizes])
         layers = []
         for m in range(1, self.n_layers + 1):
             has_in, prev = layer_sources(self.arch, m)
-            blocks = ([(0, self.n_in, f"IW{m}")] if has_in else []) + [
-                (int(offs[l - 1]), int(offs[l]), f"LW{m}_{l}") for l in prev]
+            blocks = ([(0, self.n_in, self.params[f"IW{m}"])] if has_in else []) + [
+                (int(offs[l - 1]), int(offs[l]), 0.5 * self.params[f"LW{m}_{l}"]) for l in prev]
             lo, hi = blocks[0][0], blocks[-1][1]
             if hi - lo != sum(b - a for a, b, _ in blocks):  # not contiguous: cannot happen for our archs
                 raise ValueError("layer sources are not contiguous in the activation buffer")
-            W = np.concatenate([self.params[k] for _, _, k in blocks], axis=1).T.astype(dtype)
-            layers.append((slice(lo, hi), W, self.params[f"b{m}"].astype(dtype),
+            W = np.concatenate([w for _, _, w in blocks], axis=1)
+            b = self.params[f"b{m}"] + sum(self.params[f"LW{m}_{l}"].sum(axis=1) for l in prev) * 0.5
+            if m < self.n_layers:
+                W, b = 0.5 * W, 0.5 * b
+            layers.append((slice(lo, hi), W.T.astype(dtype), np.asarray(b).astype(dtype),
                            slice(int(offs[m - 1]), int(offs[m]))))
         S = np.empty((min(batch, N), int(offs[-2])), dtype=dtype)
-        half = dtype.type(0.5)
         for s in range(0, N, batch):
             nb = min(batch, N - s)
             buf = S[:nb]
@@ -189,13 +195,7 @@ class Network:
                 z = buf[:, src] @ W
                 z += b
                 if m < self.n_layers:
-                    # logsig(z) = (1 + tanh(z / 2)) / 2: numpy's tanh is SIMD-vectorised,
-                    # scipy's expit was ~10x slower per element (measured)
-                    z *= half
-                    np.tanh(z, out=z)
-                    z *= half
-                    z += half
-                    buf[:, dst] = z
+                    np.tanh(z, out=buf[:, dst])
                 else:
                     out[s:s + nb] = z
         return out
