@@ -5,8 +5,9 @@ Prints, all measured in this run:
 1. LM time per epoch on the training split (175 000 samples by default): the ``J^T J``
    accumulation plus the accepted step, on CPU (and CUDA when torch sees a GPU);
 2. LM quality: LM trained until it stops or ``--lm-max-time`` s, its test r(A);
-3. the fast trainer's time to reach within ``--tol`` (0.005) of LM's test r(A) — the
-   test r is probed after every epoch for this purpose only — and its final test r;
+3. the fast trainer's time to reach within ``--tol`` (0.005) of LM's test r(A), for each
+   method (subsampled LM, Adam, L-BFGS) — the test r is probed after every epoch for this
+   purpose only — and its final test r;
 4. batch inference throughput (samples/s) of ``Estimator.predict`` in float32 and float64,
    and of a torch float32 forward pass, same weights.
 
@@ -165,7 +166,7 @@ def main() -> None:
     ap.add_argument("--lm-r", type=float, default=None, help="skip the LM run and use this test r(A) as reference")
     ap.add_argument("--fast-max-time", type=float, default=300.0, help="time cap of the fast trainer, s")
     ap.add_argument("--tol", type=float, default=0.005)
-    ap.add_argument("--fast-methods", default="adam", help="comma list: adam, lbfgs")
+    ap.add_argument("--fast-methods", default="lm,adam", help="comma list of fast-trainer methods: lm, adam, lbfgs")
     ap.add_argument("--inference-samples", type=int, default=2_000_000)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: epoch,lm,fast,inference")
     ap.add_argument("--json", default=None, help="also write the results as JSON")

@@ -16,8 +16,9 @@ def task():
     return make_task()
 
 
-def test_fast_cfnn2h34_at_paper_scale(task):
-    cfg = TrainConfig("cfnn2", 34, "fast", fast=FastConfig(max_time_s=120.0))
+@pytest.mark.parametrize("method", ["lm", "adam"])
+def test_fast_cfnn2h34_at_paper_scale(task, method):
+    cfg = TrainConfig("cfnn2", 34, "fast", fast=FastConfig(method=method, max_time_s=120.0))
     est, res = fit(task.arrays("train"), task.arrays("validation"), cfg, seed=0, spec=SPEC, columns=list(COLUMNS))
     r = evaluate(est, {s: task.arrays(s) for s in ("train", "test")})
     assert est.n_params == 2567
@@ -25,6 +26,7 @@ def test_fast_cfnn2h34_at_paper_scale(task):
     assert r["test"]["A"] > 0.8, r
     assert r["train"]["A"] >= r["test"]["A"]
     assert res.wall_s < 200
+    assert est.meta["training"]["samples"]["train_used"] == (21875 if method == "lm" else 175000)
 
 
 def test_lm_epoch_at_paper_scale_is_bounded_in_memory(task):

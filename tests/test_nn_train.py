@@ -45,7 +45,7 @@ def linear_r(task):
 
 
 def fast_cfg(**kw):
-    base = dict(epochs=12, batch=256, lr=0.01, threads=1)
+    base = dict(method="adam", epochs=12, batch=256, lr=0.01, threads=1)
     base.update(kw)
     return FastConfig(**base)
 
@@ -124,3 +124,17 @@ def test_lbfgs_variant_trains(task):
     est, res = fit(tr, task.arrays("validation"), cfg, seed=0)
     assert res.history[-1]["perf"] < res.history[0]["perf"] / 10
     assert evaluate(est, {"test": task.arrays("test")})["test"]["A"] > 0.85
+
+
+def test_fast_default_is_subsampled_lm(task):
+    assert FastConfig().method == "lm" and FastConfig().patience_or_default == 6
+    assert FastConfig(method="adam").patience_or_default == 20 and FastConfig(patience=3).patience_or_default == 3
+    cfg = TrainConfig("cfnn1", 6, "fast", fast=FastConfig(epochs=30))
+    est, res = fit(task.arrays("train"), task.arrays("validation"), cfg, seed=0)
+    n = task.arrays("train")[0].shape[0]
+    assert est.meta["training"]["samples"] == {"train": n, "validation": 3600, "train_used": -(-n // 8)}
+    assert "mu" in res.history[0]  # an LM record
+    assert evaluate(est, {"test": task.arrays("test")})["test"]["A"] > 0.9
+    lm_sub, _ = fit(task.arrays("train"), task.arrays("validation"),
+                    TrainConfig("cfnn1", 6, "lm", lm=LMConfig(epochs=30, subsample=8)), seed=0)
+    np.testing.assert_array_equal(lm_sub.net.get_flat(), est.net.get_flat())  # the same algorithm

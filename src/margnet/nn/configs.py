@@ -17,6 +17,9 @@ class LMConfig:
     ``auto``/``cpu``/``cuda``. On CPU the ``J^T J`` products of large nets run in OpenBLAS
     ``dsyrk`` with its own threads (``OPENBLAS_NUM_THREADS``) while torch is kept to one
     thread: two spinning thread pools on the same cores slowed ``dsyrk`` 3x (measured).
+    ``subsample = k`` trains on every k-th training sample only (1 = all, as MATLAB): the
+    epoch cost is proportional to the samples, and 175 000 samples over-determine 2567
+    parameters many times (docs/nn.md has the measured effect on quality).
     """
 
     epochs: int = 1000
@@ -30,10 +33,11 @@ class LMConfig:
     max_time_s: float | None = None
     chunk: int = 0
     device: str = "auto"
+    subsample: int = 1
 
     def __post_init__(self):
-        if self.epochs < 0 or self.max_fail < 1 or self.chunk < 0:
-            raise ConfigError("lm: epochs >= 0, max_fail >= 1 and chunk >= 0 are required")
+        if self.epochs < 0 or self.max_fail < 1 or self.chunk < 0 or self.subsample < 1:
+            raise ConfigError("lm: epochs >= 0, max_fail >= 1, chunk >= 0 and subsample >= 1 are required")
         if not (0 < self.mu_dec < 1 < self.mu_inc) or self.mu <= 0 or self.mu_max <= 0:
             raise ConfigError("lm: need mu > 0, mu_max > 0, 0 < mu_dec < 1 < mu_inc")
         if self.max_time_s is not None and self.max_time_s <= 0:
@@ -44,28 +48,44 @@ class LMConfig:
 class FastConfig:
     """Knobs of the fast trainer (times in s, rates per step).
 
+    ``method``: ``"lm"`` (default) is ``trainlm`` (MATLAB defaults, :class:`LMConfig`) on
+    every ``subsample``-th training sample, stopping after ``patience`` validation
+    failures (default 6, as MATLAB); ``"adam"`` is mini-batch Adam (``batch``, ``lr``,
+    cosine to ``lr_final``, plateau cuts, ``patience`` default 20); ``"lbfgs"`` is
+    full-batch L-BFGS. ``epochs``, ``max_time_s`` and ``device`` apply to all three; the
+    Adam/L-BFGS ones run on ``device`` ("auto" = LM's choice for "lm", CPU otherwise).
     ``threads`` is torch's intra-op thread count while training (restored afterwards);
     1 by default: mini-batch ops are too small to share, and on a busy 2-core machine two
     threads made an epoch 4x slower (measured: 1.7 vs 6.5 s per 175 000 samples).
     """
 
-    method: Literal["adam", "lbfgs"] = "adam"
+    method: Literal["lm", "adam", "lbfgs"] = "lm"
+    subsample: int = 8
     epochs: int = 300
     batch: int = 256
     lr: float = 0.01
     lr_final: float = 1e-4
     plateau: int = 8
     plateau_factor: float = 0.3
-    patience: int = 20
+    patience: int | None = None
     max_time_s: float | None = None
     dtype: Literal["float32", "float64"] = "float32"
-    device: str = "cpu"
+    device: str = "auto"
     threads: int | None = 1
 
     def __post_init__(self):
-        if self.epochs < 1 or self.batch < 1 or self.patience < 1 or self.plateau < 1:
-            raise ConfigError("fast: epochs, batch, patience and plateau must be >= 1")
+        if self.epochs < 1 or self.batch < 1 or self.plateau < 1 or self.subsample < 1:
+            raise ConfigError("fast: epochs, batch, plateau and subsample must be >= 1")
+        if self.patience is not None and self.patience < 1:
+            raise ConfigError("fast: patience must be >= 1 (or omitted for the method's default)")
         if not (self.lr > 0 and 0 < self.lr_final <= self.lr and 0 < self.plateau_factor < 1):
             raise ConfigError("fast: need lr > 0, 0 < lr_final <= lr, 0 < plateau_factor < 1")
         if self.max_time_s is not None and self.max_time_s <= 0:
             raise ConfigError("fast: max_time_s must be positive (or omitted for no limit)")
+
+    @property
+    def patience_or_default(self) -> int:
+        """Validation failures before stopping: ``patience``, else 6 for LM and 20 for Adam/L-BFGS."""
+        if self.patience is not None:
+            return self.patience
+        return 6 if self.method == "lm" else 20

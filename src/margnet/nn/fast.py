@@ -1,6 +1,12 @@
-"""The fast trainer: Adam on mini-batches with validation early stopping (default for sweeps).
+"""The fast trainer (default for sweeps): subsampled LM, or Adam / L-BFGS.
 
-Same objective as LM (MSE in target units, i.e. processed errors divided by the output
+``method = "lm"`` (default) runs :mod:`margnet.nn.lm` (``trainlm``) on every
+``subsample``-th training sample (8: 21 900 of 175 000). Measured on the paper-scale
+dataset it reached within 0.005 of full-data LM's test r in 46 s, where Adam never got
+there (docs/nn.md): the LM epoch cost scales with the samples while 22 000 samples still
+over-determine CFNN2H34's 2567 parameters 25 times.
+
+Adam (``method = "adam"``): same objective as LM (MSE in target units, i.e. processed errors divided by the output
 gains) and the same best-validation rule, but first-order steps on shuffled
 mini-batches, in float32 by default. Per epoch: one pass over the shuffled training
 split, then the validation MSE; a lower one stores the weights. The learning rate
@@ -37,6 +43,17 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
     after every epoch with the current parameter vector.
     """
     cfg = cfg or FastConfig()
+    if cfg.method == "lm":
+        from .configs import LMConfig
+        from .lm import train_lm
+
+        k = cfg.subsample
+        U, T = train
+        lm_cfg = LMConfig(epochs=cfg.epochs, max_fail=cfg.patience_or_default, max_time_s=cfg.max_time_s,
+                          device=cfg.device)
+        # delays are embedded upstream, so a strided subset keeps every sample's history
+        return train_lm(net, out_gain, (np.ascontiguousarray(U[::k]), np.ascontiguousarray(T[::k])), val, lm_cfg,
+                        callback=callback)
     threads = torch.get_num_threads()
     tn.set_threads(cfg.threads)
     try:
@@ -46,7 +63,7 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
 
 
 def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
-    device = tn.resolve_device(cfg.device)
+    device = tn.resolve_device("cpu" if cfg.device == "auto" else cfg.device)
     dtype = torch.float32 if cfg.dtype == "float32" else torch.float64
     if cfg.method == "lbfgs":
         dtype = torch.float64
@@ -125,7 +142,7 @@ def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
         history.append({"epoch": epoch, "perf": perf, "vperf": vperf, "lr": lr, "time_s": now})
         if callback is not None:
             callback(history[-1], x.detach())
-        if since >= cfg.patience:
+        if since >= cfg.patience_or_default:
             stopped = "validation stop"
             break
         if cfg.max_time_s is not None and now >= cfg.max_time_s:

@@ -136,11 +136,15 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
                 out[key] = float("nan")
         callback(out)
 
+    sub_k = cfg.lm.subsample if cfg.trainer == "lm" else (cfg.fast.subsample if cfg.fast.method == "lm" else 1)
     t0 = time.perf_counter()
     if cfg.trainer == "lm":
         from .lm import train_lm
 
-        result = train_lm(net, s_out.gain, tr, va, cfg.lm, callback=on_epoch)
+        k = cfg.lm.subsample
+        # delays are already embedded, so a strided subset keeps every sample's history
+        sub = tr if k == 1 else (np.ascontiguousarray(U[::k]), np.ascontiguousarray(T[::k]))
+        result = train_lm(net, s_out.gain, sub, va, cfg.lm, callback=on_epoch)
     else:
         from .fast import train_fast
 
@@ -149,7 +153,8 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     training = {
         "trainer": cfg.trainer, "config": to_dict(cfg), "seed": int(seed), "epochs": int(result.epochs),
         "best_epoch": int(result.best_epoch), "stopped": result.stopped,
-        "samples": {"train": int(X.shape[0]), "validation": int(Xv.shape[0]) if val is not None else 0},
+        "samples": {"train": int(X.shape[0]), "validation": int(Xv.shape[0]) if val is not None else 0,
+                    "train_used": int(U.shape[0] if sub_k == 1 else -(-U.shape[0] // sub_k))},
     }
     meta = {"training": training}
     if dataset is not None:
