@@ -166,7 +166,7 @@ def main() -> None:
     ap.add_argument("--lm-r", type=float, default=None, help="skip the LM run and use this test r(A) as reference")
     ap.add_argument("--fast-max-time", type=float, default=300.0, help="time cap of the fast trainer, s")
     ap.add_argument("--tol", type=float, default=0.005)
-    ap.add_argument("--fast-methods", default="lm,adam", help="comma list of fast-trainer methods: lm, adam, lbfgs")
+    ap.add_argument("--fast-methods", default="adam,lm", help="comma list of fast-trainer methods: adam, lm, lbfgs")
     ap.add_argument("--inference-samples", type=int, default=2_000_000)
     ap.add_argument("--skip", default="", help="comma list of parts to skip: epoch,lm,fast,inference")
     ap.add_argument("--json", default=None, help="also write the results as JSON")

@@ -126,10 +126,10 @@ def test_lbfgs_variant_trains(task):
     assert evaluate(est, {"test": task.arrays("test")})["test"]["A"] > 0.85
 
 
-def test_fast_default_is_subsampled_lm(task):
-    assert FastConfig().method == "lm" and FastConfig().patience_or_default == 6
-    assert FastConfig(method="adam").patience_or_default == 20 and FastConfig(patience=3).patience_or_default == 3
-    cfg = TrainConfig("cfnn1", 6, "fast", fast=FastConfig(epochs=30))
+def test_fast_subsampled_lm_method(task):
+    assert FastConfig().method == "adam" and FastConfig().patience_or_default == 20
+    assert FastConfig(method="lm").patience_or_default == 6 and FastConfig(patience=3).patience_or_default == 3
+    cfg = TrainConfig("cfnn1", 6, "fast", fast=FastConfig(method="lm", epochs=30))
     est, res = fit(task.arrays("train"), task.arrays("validation"), cfg, seed=0)
     n = task.arrays("train")[0].shape[0]
     assert est.meta["training"]["samples"] == {"train": n, "validation": 3600, "train_used": -(-n // 8)}

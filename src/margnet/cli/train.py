@@ -202,8 +202,9 @@ def info(model_path, json_path):
     dsi = est.meta.get("dataset") or {}
     if dsi:
         click.echo(f"dataset {dsi.get('path')} sha256 {str(dsi.get('sha256'))[:16]}...")
-    for split, r in ((est.meta.get("metrics") or {}).get("r") or {}).items():
-        click.echo(f"r {split:<10} {_fmt_r(r)}")
+    rs = (est.meta.get("metrics") or {}).get("r") or {}
+    for split in sorted(rs, key=lambda k: (SPLITS.index(k) if k in SPLITS else len(SPLITS), k)):
+        click.echo(f"r {split:<10} {_fmt_r(rs[split])}")
     click.echo(f"code {est.meta.get('code_version')}")
     click.echo(f"flops_per_sample {est.flops}")
     click.echo(f"parameters {est.n_params}")

@@ -48,18 +48,18 @@ class LMConfig:
 class FastConfig:
     """Knobs of the fast trainer (times in s, rates per step).
 
-    ``method``: ``"lm"`` (default) is ``trainlm`` (MATLAB defaults, :class:`LMConfig`) on
-    every ``subsample``-th training sample, stopping after ``patience`` validation
-    failures (default 6, as MATLAB); ``"adam"`` is mini-batch Adam (``batch``, ``lr``,
-    cosine to ``lr_final``, plateau cuts, ``patience`` default 20); ``"lbfgs"`` is
-    full-batch L-BFGS. ``epochs``, ``max_time_s`` and ``device`` apply to all three; the
+    ``method``: ``"adam"`` (default) is mini-batch Adam (``batch``, ``lr``, cosine to
+    ``lr_final``, plateau cuts, ``patience`` default 20); ``"lm"`` is ``trainlm`` (MATLAB
+    defaults, :class:`LMConfig`) on every ``subsample``-th training sample, stopping after
+    ``patience`` validation failures (default 6, as MATLAB); ``"lbfgs"`` is full-batch
+    L-BFGS. ``epochs``, ``max_time_s`` and ``device`` apply to all three; the
     Adam/L-BFGS ones run on ``device`` ("auto" = LM's choice for "lm", CPU otherwise).
     ``threads`` is torch's intra-op thread count while training (restored afterwards);
     1 by default: mini-batch ops are too small to share, and on a busy 2-core machine two
     threads made an epoch 4x slower (measured: 1.7 vs 6.5 s per 175 000 samples).
     """
 
-    method: Literal["lm", "adam", "lbfgs"] = "lm"
+    method: Literal["adam", "lm", "lbfgs"] = "adam"
     subsample: int = 8
     epochs: int = 300
     batch: int = 256

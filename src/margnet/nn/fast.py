@@ -1,9 +1,10 @@
-"""The fast trainer (default for sweeps): subsampled LM, or Adam / L-BFGS.
+"""The fast trainer (default for sweeps): Adam, or subsampled LM, or L-BFGS.
 
-``method = "lm"`` (default) runs :mod:`margnet.nn.lm` (``trainlm``) on every
-``subsample``-th training sample (8: 21 900 of 175 000). Measured on the paper-scale
-dataset it reached within 0.005 of full-data LM's test r in 46 s, where Adam never got
-there (docs/nn.md): the LM epoch cost scales with the samples while 22 000 samples still
+Measured on the paper-scale dataset over 5 seeds (docs/nn.md), Adam and LM on every 8th
+training sample end at the same test r(A) (0.9693 +- 0.0058 vs 0.9691 +- 0.0034) and Adam
+needs 2.5x less time (48 vs 124 s per network), so Adam is the default.
+``method = "lm"`` runs :mod:`margnet.nn.lm` (``trainlm``) on every ``subsample``-th
+training sample: the LM epoch cost scales with the samples, while 22 000 samples still
 over-determine CFNN2H34's 2567 parameters 25 times.
 
 Adam (``method = "adam"``): same objective as LM (MSE in target units, i.e. processed errors divided by the output
