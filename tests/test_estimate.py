@@ -69,7 +69,7 @@ def test_estimate_uses_the_dataset_channels(models, tmp_path):
     # equal up to the log's rate, 1 / median(dt) = 1000 Hz to ~1e-13, which the filters' dt inherits
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
     np.testing.assert_allclose(t, ds.scenario(sc.name)["t_s"] - ds.scenario(sc.name)["t_s"][0], atol=1e-9)
-    assert meta["dataset_config"]["source"].startswith("dataset file") and meta["attitude"] == "GRD"
+    assert meta["dataset_config"]["source"] == "model file" and meta["attitude"] == "GRD"
     # reset none: one window from rest at the origin, trapezoidal
     dt = np.diff(t)[:, None]
     np.testing.assert_allclose(vel[1:], np.cumsum(dt * (got[1:] + got[:-1]) / 2, axis=0), atol=1e-12)

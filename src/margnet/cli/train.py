@@ -80,7 +80,10 @@ def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, 
     data = {s: ds.arrays(spec, s) for s in SPLITS}
     source = {"path": str(ds.path), "sha256": file_sha256(ds.path),
               "source_db_sha256": ds.attrs.get("source_db_sha256"),
-              "samples": {s: int(data[s][0].shape[0]) for s in SPLITS}}
+              "samples": {s: int(data[s][0].shape[0]) for s in SPLITS},
+              # the settings that shape the channels, so `estimate`/`validate` can recompute them
+              # even when the dataset file has moved
+              "rate_hz": ds.rate_hz, "config": ds.config}
     limit = getattr(cfg, cfg.trainer).epochs
     runs, best = [], None
     with progress(disable=quiet) as bar:

@@ -141,7 +141,8 @@ def _fit_network(ds, cfg: Mapping, data: Mapping) -> tuple[Any, dict]:
     trainer = cfg.get("trainer", "fast")
     tcfg = from_dict(nn.TrainConfig, {"arch": cfg["arch"], "hidden": int(cfg["hidden"]), "trainer": trainer,
                                       trainer: dict(cfg.get("trainer_config") or {})}, "train")
-    dataset = {"path": str(ds.path), "sha256_source_db": ds.attrs.get("source_db_sha256")}
+    dataset = {"path": str(ds.path), "sha256_source_db": ds.attrs.get("source_db_sha256"),
+               "rate_hz": ds.rate_hz, "config": ds.config}
     est, result = nn.fit(data["train"], data["validation"], tcfg, seed=int(cfg["seed"]), spec=cfg["spec"],
                          columns=ch.columns(cfg["spec"]), dataset=dataset)
     return est, {"parameters": est.n_params, "epochs": result.epochs, "stopped": result.stopped,
