@@ -157,7 +157,7 @@ def test_earth_field_and_dipoles_closed_form():
 
 
 def test_disturbances_peak_and_share():
-    cfg = MagneticConfig(disturbed_share=1.0, bursts_per_min=(0.0, 0.0), dipoles=(1, 1))
+    cfg = MagneticConfig(disturbed_share=1.0, bursts_per_min=(0.0, 0.0), dipoles=(1, 1), start_clear_uT=1e9)
     t = np.arange(5000) / RATE
     path = np.column_stack([t, 0 * t, 0 * t])
     for seed in range(5):
@@ -174,6 +174,23 @@ def test_disturbances_peak_and_share():
     h = field_world(t, path, d, bursts) - earth_field_enu(bursts)
     assert len(d.burst_t0_s) > 10 and np.linalg.norm(h, axis=1).max() > 5.0
     assert np.abs(h[0]).max() < 25.0  # Hann envelopes start from zero
+
+
+def test_arming_spot_is_clear_of_disturbances():
+    cfg = MagneticConfig(disturbed_share=1.0, dipoles=(3, 3), dipole_peak_uT=(40.0, 40.0),
+                         bursts_per_min=(120.0, 120.0))
+    t = np.arange(20000) / RATE
+    path = np.column_stack([np.sin(0.3 * t), 0.2 * t, 0 * t])
+    scaled = 0
+    for seed in range(20):
+        d = draw_disturbances(cfg, np.random.default_rng(seed), t, path)
+        h = field_world(t, path, d, cfg) - earth_field_enu(cfg)
+        assert np.linalg.norm(h[0]) <= cfg.start_clear_uT + 1e-9
+        assert np.all(d.burst_t0_s >= cfg.start_clear_s)
+        assert np.linalg.norm(h, axis=1).max() > 5.0  # still disturbed along the path
+        dip = sum(dipole_field(path[:1], p, m)[0] for p, m in zip(d.dipole_pos_m, d.dipole_moment_Am2))
+        scaled += np.isclose(np.linalg.norm(dip), cfg.start_clear_uT)
+    assert scaled > 0  # the rule did act on some draws
 
 
 def test_bad_sensor_and_magnetic_configs():

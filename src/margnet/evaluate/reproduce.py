@@ -7,8 +7,10 @@ started again with the same arguments continues where it stopped.
 
 Scales (``PRESETS``; a TOML/JSON ``--config`` file overrides any key):
 
-* ``quick`` -- the sim's quick database (300 s of maneuvers), one seed, a capped fast
-  trainer, H in {10, 30, 50} for Fig. 9, divisors {50, 25, 10, 4} for Fig. A1.
+* ``quick`` -- a 900-s database (the sim's quick preset stretched to 30 scenarios of
+  20-40 s: 300 s is too little for a network to generalise), one seed, a capped fast
+  trainer, H in {10, 30, 50} for Fig. 9, divisors {50, 25, 10, 4} for Fig. A1, Appendix B
+  for CFNN2H15 only.
 * ``paper`` -- the 2500-s database of the paper, 3 seeds, the fast trainer's
   defaults, H = 10, 15, ..., 50, all eleven divisors.
 """
@@ -32,8 +34,14 @@ from .sweep import SweepOptions, session
 
 PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
+        # 900 s of maneuvers (30 scenarios of 20-40 s), not the sim's 300-s quick database:
+        # with 300 s (15 scenarios, 2 in the test split) a network sees too few headings and
+        # flights to generalise (CFNN2H34 test r(A) 0.37 vs 0.93 with 900 s, measured), so
+        # the demo would only show split luck. Still < 10 min on 2 cores.
+        "sim": {"total_duration_s": 900.0, "min_scenarios": 30, "duration_range_s": [20.0, 40.0]},
         "experiment": {"repeats": 1, "hidden_step": 20, "rate_divisors": [50, 25, 10, 4],
-                       "trainer_config": {"epochs": 40, "patience": 8, "max_time_s": 20.0}},
+                       "channel_hidden": [15],
+                       "trainer_config": {"epochs": 100, "patience": 15, "max_time_s": 15.0}},
     },
     "paper": {
         "experiment": {"repeats": 3, "hidden_step": 5},

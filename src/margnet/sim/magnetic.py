@@ -42,6 +42,13 @@ class MagneticConfig:
     bursts_per_min: tuple[float, float] = (1.0, 4.0)
     burst_uT: tuple[float, float] = (5.0, 25.0)
     burst_duration_s: tuple[float, float] = (0.3, 3.0)
+    # The flight starts where the vehicle was armed: flight controllers refuse to arm in a
+    # strongly disturbed field (ArduPilot's pre-arm compass / field-strength checks), and the
+    # filters initialise their heading there. Dipole moments are scaled so the disturbance at
+    # the start point is at most ``start_clear_uT``, and no burst overlaps the first
+    # ``start_clear_s`` (the initial hover).
+    start_clear_uT: float = 3.0
+    start_clear_s: float = 2.0
 
     def __post_init__(self):
         if self.total_uT <= 0:
@@ -55,6 +62,8 @@ class MagneticConfig:
             lo, hi = getattr(self, name)
             if not 0 <= lo <= hi:
                 raise ConfigError(f"magnetic.{name}: need 0 <= low <= high, got ({lo}, {hi})")
+        if self.start_clear_uT < 0 or self.start_clear_s < 0:
+            raise ConfigError("magnetic.start_clear_uT and start_clear_s must be >= 0")
         if self.dipole_distance_m[0] <= 0 or self.burst_duration_s[0] <= 0:
             raise ConfigError("magnetic.dipole_distance_m and burst_duration_s must be positive")
 
@@ -127,10 +136,15 @@ def draw_disturbances(cfg: MagneticConfig, rng: np.random.Generator, t_s, path_m
         cosa = float(np.dot(mdir, r[i] / d))
         peak = rng.uniform(*cfg.dipole_peak_uT)
         pos[k], mom[k] = src, peak * d**3 / (MU0_4PI_UT * np.sqrt(1 + 3 * cosa**2)) * mdir
+    start = np.asarray(path_m[:1], dtype=float)
+    h0 = float(np.linalg.norm(sum(dipole_field(start, pos[k], mom[k])[0] for k in range(n_dip))))
+    if h0 > cfg.start_clear_uT:
+        mom *= cfg.start_clear_uT / h0  # keep the arming spot clear (see MagneticConfig)
     dur_total = float(t_s[-1] - t_s[0])
     n_b = int(rng.poisson(rng.uniform(*cfg.bursts_per_min) * dur_total / 60.0))
-    t0 = rng.uniform(t_s[0], t_s[-1], size=n_b)
     bd = rng.uniform(*cfg.burst_duration_s, size=n_b)
+    t_first = t_s[0] + min(cfg.start_clear_s, dur_total)
+    t0 = rng.uniform(t_first, np.maximum(t_first, t_s[-1] - bd), size=n_b)
     amp = rng.uniform(*cfg.burst_uT, size=n_b)[:, None] * _unit(rng, n_b).reshape(n_b, 3)
     order = np.argsort(t0)
     return Disturbances(pos, mom, t0[order], bd[order], amp[order])
