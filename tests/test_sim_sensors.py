@@ -188,7 +188,7 @@ def test_arming_spot_is_clear_of_disturbances():
         assert np.linalg.norm(h[0]) <= cfg.start_clear_uT + 1e-9
         assert np.all(d.burst_t0_s >= cfg.start_clear_s)
         assert np.linalg.norm(h, axis=1).max() > 5.0  # still disturbed along the path
-        dip = sum(dipole_field(path[:1], p, m)[0] for p, m in zip(d.dipole_pos_m, d.dipole_moment_Am2))
+        dip = sum(dipole_field(path[:1], p, m)[0] for p, m in zip(d.dipole_pos_m, d.dipole_moment_Am2, strict=True))
         scaled += np.isclose(np.linalg.norm(dip), cfg.start_clear_uT)
     assert scaled > 0  # the rule did act on some draws
 
