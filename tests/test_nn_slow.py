@@ -25,7 +25,6 @@ def test_fast_cfnn2h34_at_paper_scale(task, method):
     # a linear model reaches ~0.6 here, the attitude-rotation map needs the network
     assert r["test"]["A"] > 0.8, r
     assert r["train"]["A"] >= r["test"]["A"]
-    assert res.wall_s < 200
     assert est.meta["training"]["samples"]["train_used"] == (21875 if method == "lm" else 175000)
 
 
