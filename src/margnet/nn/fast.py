@@ -48,13 +48,9 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
         from .configs import LMConfig
         from .lm import train_lm
 
-        k = cfg.subsample
-        U, T = train
         lm_cfg = LMConfig(epochs=cfg.epochs, max_fail=cfg.patience_or_default, max_time_s=cfg.max_time_s,
-                          device=cfg.device)
-        # delays are embedded upstream, so a strided subset keeps every sample's history
-        return train_lm(net, out_gain, (np.ascontiguousarray(U[::k]), np.ascontiguousarray(T[::k])), val, lm_cfg,
-                        callback=callback)
+                          device=cfg.device, subsample=cfg.subsample)
+        return train_lm(net, out_gain, train, val, lm_cfg, callback=callback)
     threads = torch.get_num_threads()
     tn.set_threads(cfg.threads)
     try:

@@ -66,7 +66,9 @@ class LMTrainer:
         self.shapes = net.shapes
         self.n_params = net.n_params
         self.w = torch.as_tensor(1.0 / np.asarray(out_gain, dtype=np.float64), device=self.device)
-        self.train = _Data(*train, self.device)
+        k = self.cfg.subsample
+        # delays are embedded upstream, so a strided subset keeps every sample's history
+        self.train = _Data(*(a[::k] for a in train), self.device)
         self.val = None if val is None else _Data(*val, self.device)
         self.chunk = self.cfg.chunk or (16384 if self.device.type == "cuda" else 2048)
         K = net.n_out

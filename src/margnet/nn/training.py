@@ -141,10 +141,7 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     if cfg.trainer == "lm":
         from .lm import train_lm
 
-        k = cfg.lm.subsample
-        # delays are already embedded, so a strided subset keeps every sample's history
-        sub = tr if k == 1 else (np.ascontiguousarray(U[::k]), np.ascontiguousarray(T[::k]))
-        result = train_lm(net, s_out.gain, sub, va, cfg.lm, callback=on_epoch)
+        result = train_lm(net, s_out.gain, tr, va, cfg.lm, callback=on_epoch)
     else:
         from .fast import train_fast
 
