@@ -41,6 +41,7 @@ def tiny_db(tmp_path_factory):
     return d
 
 
+@pytest.mark.usefixtures("paper_results")  # the report reads ../shared
 def test_reproduce_resumes_and_writes_contract(tiny_db, capsys):
     d = tiny_db
     out = d / "rep"
@@ -70,6 +71,7 @@ def test_reproduce_resumes_and_writes_contract(tiny_db, capsys):
     assert doc2["tables"] == doc["tables"] and doc2["table7"] == doc["table7"]
 
 
+@pytest.mark.usefixtures("paper_results")  # the report reads ../shared
 def test_experiment_command_and_errors(tiny_db, capsys):
     d = tiny_db
     ds = d / "rep" / "dataset.h5"
