@@ -54,12 +54,12 @@ def main(argv=None) -> int:
     from ahrs.filters import EKF as AhrsEKF
     from ahrs.filters import Madgwick as AhrsMadgwick
 
+    from margnet.core.provenance import code_version
     from margnet.filters import EKFConfig, GRDConfig, VQFConfig
     from margnet.filters.ekf import run_ekf
     from margnet.filters.grd import run_grd
     from margnet.filters.synth import synthetic_marg
     from margnet.filters.vqf_filter import run_vqf
-    from margnet.provenance import code_version
 
     rec, _, _ = synthetic_marg(args.n, args.rate, seed=0)
     g, a, m = rec.gyr_rads, rec.acc_mps2, rec.mag_uT
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         print(f"  goal {key} >= {goal / 1e6:g} M/s: wall {'met' if res[key]['wall'] >= goal else 'NOT met'}, "
               f"CPU {'met' if res[key]['cpu'] >= goal else 'NOT met'}")
     if args.json:
-        from margnet.provenance import write_json_atomic
+        from margnet.core.provenance import write_json_atomic
 
         write_json_atomic(args.json, res)
     return 0

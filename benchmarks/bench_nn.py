@@ -39,7 +39,7 @@ def load_data(args):
 
 
 def r_all(Y, P) -> float:
-    from margnet.evaluate.metrics import pearson_r
+    from margnet.metrics.correlation import pearson_r
 
     return pearson_r(Y.ravel(order="F"), P.ravel(order="F"))
 
@@ -173,8 +173,8 @@ def main() -> None:
     args = ap.parse_args()
     skip = {x for x in args.skip.split(",") if x}
 
+    from margnet.core.provenance import code_version
     from margnet.nn._torchnet import default_threads
-    from margnet.provenance import code_version
 
     data, source = load_data(args)
     sizes = {s: int(v[0].shape[0]) for s, v in data.items()}
@@ -213,7 +213,7 @@ def main() -> None:
             if k.startswith(("numpy", "torch_float")):
                 print(f"inference {k}: {v / 1e6:.2f} M samples/s", flush=True)
     if args.json:
-        from margnet.provenance import write_json_atomic
+        from margnet.core.provenance import write_json_atomic
 
         write_json_atomic(args.json, res)
 

@@ -43,7 +43,7 @@ def _run(cmd: list[str]) -> float:
 
 def _tilt_heading_deg(q_est, q_true):
     """RMS tilt and heading error (deg) of body->world quaternions (error in the world frame)."""
-    from margnet.frames import quat_conj, quat_mul
+    from margnet.core.frames import quat_conj, quat_mul
 
     e = quat_mul(q_est, quat_conj(q_true))
     w, z = np.abs(e[:, 0]), np.abs(e[:, 3])
@@ -54,9 +54,9 @@ def _tilt_heading_deg(q_est, q_true):
 
 def score(ds_path: Path, split: str = "test") -> dict:
     """Baseline r, true-attitude ceiling, filter attitude errors and in-band accelerometer error."""
+    from margnet.core.frames import GRAVITY_MPS2, quat_to_matrix
     from margnet.dataset import Dataset
-    from margnet.evaluate.metrics import r_xyza
-    from margnet.frames import GRAVITY_MPS2, quat_to_matrix
+    from margnet.metrics.correlation import r_xyza
 
     ds = Dataset.open(ds_path)
     cols = {}

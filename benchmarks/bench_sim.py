@@ -28,11 +28,11 @@ def _stage_split(cfg, seed: int) -> dict[str, float]:
     """CPU seconds of each stage for the first scenario of the plan."""
     import numpy as np
 
-    from margnet.maneuvers import generate
     from margnet.sim.bench import run_bench
     from margnet.sim.magnetic import draw_disturbances, field_world
     from margnet.sim.sensors import draw_errors, measure
     from margnet.sim.simulate import plan, truth_from_state
+    from margnet.trajectories.maneuvers import generate
 
     task = plan(cfg, seed)[0]
     out = {"scenario_s": task.duration_s}
@@ -62,8 +62,8 @@ def accuracy_checks(seconds: float = 60.0) -> dict:
     import numpy as np
     from scipy.signal import welch
 
-    from margnet.frames import GRAVITY_MPS2
-    from margnet.records import Trajectory
+    from margnet.core.frames import GRAVITY_MPS2
+    from margnet.core.records import Trajectory
     from margnet.sim.magnetic import MagneticConfig, earth_field_enu
     from margnet.sim.sensors import SensorConfig, draw_errors, measure
     from margnet.sim.simulate import SimConfig, Task, simulate_scenario, truth_from_state

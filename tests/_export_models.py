@@ -8,13 +8,13 @@ import shutil
 import numpy as np
 import pytest
 
-from margnet import channels as ch
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, process_scenario
+from margnet.export.chain import ChainSettings, check_scenario
+from margnet.features import channels as ch
 from margnet.nn import Estimator, MinMax, Network, architecture, initialize
-from margnet.nn.export_chain import ChainSettings, check_scenario
 from margnet.nn.models import delay_embed
 from margnet.nn.synthetic import COLUMNS, SPEC, make_task
-from margnet.records import MargRecord, Scenario, TruthRecord
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed: the C export cannot be built")
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from margnet.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
-from margnet.records import MargRecord
+from margnet.core.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
+from margnet.core.records import MargRecord
 
 #: Earth field in world ENU (uT): north and down components (Szeged-like inclination)
 H_EARTH_UT = np.array([0.0, 21.0, -43.0])

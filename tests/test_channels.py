@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from margnet import channels as ch
-from margnet.channels import ChannelError
 from margnet.cli import main
-from margnet.errors import MargnetError
+from margnet.core.errors import MargnetError
+from margnet.features import channels as ch
+from margnet.features.channels import ChannelError
 
 # token -> width (independent of the module's table, so a wrong table fails)
 WIDTH = {"Acc": 3, "Gyr": 3, "Mag": 3, "EKFe": 3, "GRDe": 3, "VQFe": 3, "ANGe": 3,

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from margnet.cli import main
-from margnet.config import from_dict, to_dict
+from margnet.core.config import from_dict, to_dict
 from margnet.io.database import open_database
 from margnet.io.trajectory import write_trajectories
-from margnet.maneuvers import generate
 from margnet.sim.simulate import SimConfig
+from margnet.trajectories.maneuvers import generate
 
 TINY = """
 total_duration_s = 8.0

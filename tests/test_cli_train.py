@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from margnet.cli import main
+from margnet.core.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, build_dataset
-from margnet.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
 from margnet.io.database import write_database
 from margnet.nn import Estimator, architecture, count_parameters
-from margnet.records import MargRecord, Scenario, TruthRecord
 
 SPEC = "AccGyrMagANGeIMUf"  # 16 channels available without running the filters
 EARTH_UT = np.array([0.0, 22.0, -43.0])

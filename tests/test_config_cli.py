@@ -8,9 +8,9 @@ from typing import Literal
 import pytest
 
 from margnet.cli import main
-from margnet.config import from_dict, load_config, to_dict
-from margnet.errors import ConfigError
-from margnet.provenance import atomic_path
+from margnet.core.config import from_dict, load_config, to_dict
+from margnet.core.errors import ConfigError
+from margnet.core.provenance import atomic_path
 
 
 @dataclass

@@ -6,10 +6,10 @@ import h5py
 import numpy as np
 import pytest
 
-from margnet.errors import DataError
-from margnet.frames import quat_from_euler
+from margnet.core.errors import DataError
+from margnet.core.frames import quat_from_euler
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.io.database import FORMAT, SENSOR_FIELDS, TRUTH_FIELDS, open_database, write_database
-from margnet.records import MargRecord, Scenario, TruthRecord
 
 
 def _scenario(i: int, kind: str = "hover", n: int = 200, rate: float = 1000.0, seed: int = 0) -> Scenario:

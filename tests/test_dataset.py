@@ -10,9 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet import channels as ch
 from margnet.cli import main
-from margnet.config import from_dict
+from margnet.core.config import from_dict
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate, quat_rotate_inv, quat_to_euler
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import (
     Dataset,
     DatasetConfig,
@@ -22,12 +24,10 @@ from margnet.dataset import (
     file_sha256,
     process_scenario,
 )
-from margnet.errors import ConfigError, DataError
-from margnet.features import decimate, imuf
+from margnet.features import channels as ch
+from margnet.features.imuf import decimate, imuf
 from margnet.filters import run_filter
-from margnet.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate, quat_rotate_inv, quat_to_euler
 from margnet.io.database import write_database
-from margnet.records import MargRecord, Scenario, TruthRecord
 
 EARTH_UT = np.array([0.0, 20.0, -43.0])  # world ENU, roughly central Europe
 

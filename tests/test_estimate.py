@@ -11,12 +11,12 @@ import pytest
 
 from _real_synth import marg_from_truth, truth
 from margnet.cli import main
+from margnet.core.errors import DataError
 from margnet.dataset import Dataset, DatasetConfig, build_dataset
-from margnet.errors import DataError
-from margnet.estimate import EstimateConfig, detect_rest, integrate_windows, read_states
-from margnet.evaluate.trajectory import read_tum
 from margnet.io.database import write_database
+from margnet.metrics.trajectory import read_tum
 from margnet.nn import Estimator
+from margnet.real.estimate import EstimateConfig, detect_rest, integrate_windows, read_states
 from test_dataset import EARTH_UT, analytic_scenario
 
 

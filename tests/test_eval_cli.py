@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from margnet.cli import main
-from margnet.evaluate import report
+from margnet.paper import report
 
 TINY_TOML = """
 [experiment]

@@ -12,15 +12,16 @@ import json
 import numpy as np
 import pytest
 
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import Dataset, DatasetConfig, build_dataset
-from margnet.errors import ConfigError, DataError
-from margnet.evaluate import experiments as ex
-from margnet.evaluate import metrics, report
-from margnet.evaluate.integration import WindowConfig
-from margnet.evaluate.sweep import SweepOptions
-from margnet.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
 from margnet.io.database import write_database
-from margnet.records import MargRecord, Scenario, TruthRecord
+from margnet.metrics import correlation as metrics
+from margnet.metrics.integration import WindowConfig
+from margnet.paper import experiments as ex
+from margnet.paper import report
+from margnet.paper.sweep import SweepOptions
 
 EARTH_UT = np.array([0.0, 20.0, -43.0])
 OPTS = SweepOptions(no_dask=True, progress=False)

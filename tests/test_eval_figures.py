@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from margnet.errors import DataError
-from margnet.evaluate import figures
+from margnet.core.errors import DataError
+from margnet.paper import figures
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet.errors import DataError
-from margnet.evaluate import integration as integ
+from margnet.core.errors import DataError
+from margnet.metrics import integration as integ
 
 
 def test_constant_acceleration_is_exact():

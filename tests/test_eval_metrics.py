@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from margnet.errors import DataError, MargnetError
-from margnet.evaluate import metrics
+from margnet.core.errors import DataError, MargnetError
+from margnet.metrics import correlation as metrics
 
 
 def test_pearson_matches_scipy(rng):

@@ -6,8 +6,9 @@ import json
 
 import pytest
 
-from margnet.errors import DataError
-from margnet.evaluate import metrics, report
+from margnet.core.errors import DataError
+from margnet.metrics import correlation as metrics
+from margnet.paper import report
 
 
 def test_paper_rows(paper_results):

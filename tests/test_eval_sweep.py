@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from margnet.errors import ConfigError
-from margnet.evaluate import sweep
-from margnet.evaluate.sweep import SweepError, SweepOptions, Task
+from margnet.core.errors import ConfigError
+from margnet.paper import sweep
+from margnet.paper.sweep import SweepError, SweepOptions, Task
 
 
 def square(cfg):
@@ -46,7 +46,7 @@ def test_task_identity():
     assert a.key == b.key and len(a.key) == 16
     assert Task(square, {"x": 2}).key != a.key
     assert Task(fail, {"x": 1}).key != Task(square, {"x": 1}).key
-    assert sweep.fn_path("margnet.evaluate.metrics.pearson_r") == "margnet.evaluate.metrics:pearson_r"
+    assert sweep.fn_path("margnet.metrics.correlation.pearson_r") == "margnet.metrics.correlation:pearson_r"
     with pytest.raises(ConfigError, match="not importable"):
         Task(lambda c: c, {})
     with pytest.raises(ConfigError, match="JSON"):

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from margnet.errors import DataError
-from margnet.evaluate import trajectory as tj
-from margnet.frames import from_rotation, quat_from_euler, quat_mul
+from margnet.core.errors import DataError
+from margnet.core.frames import from_rotation, quat_from_euler, quat_mul
+from margnet.metrics import trajectory as tj
 
 
 def _lissajous(n=500, rate=100.0):

@@ -13,16 +13,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _export_models import chain_model, needs_gcc, task_model
-from margnet import channels as ch
 from margnet.cli import main
+from margnet.core.records import Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, build_dataset
+from margnet.export import c_model as xc
+from margnet.export import chain as xch
+from margnet.export.c_model import ExportError
+from margnet.features import channels as ch
 from margnet.filters import EKFConfig, FilterConfig, GRDConfig
 from margnet.filters.synth import synthetic_marg
 from margnet.io.database import write_database
-from margnet.nn import export_c as xc
-from margnet.nn import export_chain as xch
-from margnet.nn.export_c import ExportError
-from margnet.records import Scenario, TruthRecord
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
 

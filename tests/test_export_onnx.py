@@ -11,8 +11,8 @@ import pytest
 
 from _export_models import task_model
 from margnet.cli import main
-from margnet.nn import export_c as xc
-from margnet.nn import export_onnx as xo
+from margnet.export import c_model as xc
+from margnet.export import onnx as xo
 from margnet.nn.models import delay_embed
 from margnet.nn.synthetic import make_task
 

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy import signal
 
-from margnet.errors import ConfigError, DataError
-from margnet.features import (
+from margnet.core.errors import ConfigError, DataError
+from margnet.features.imuf import (
     Decimator,
     ImufStream,
     block_end_indices,

@@ -10,10 +10,10 @@ import pytest
 
 from _real_synth import crop_broad
 from margnet.cli import main
-from margnet.fig7 import Fig7Config, _on_grid, replay
 from margnet.io.broad import read_broad
-from margnet.rough import compare_positions, highpass2
+from margnet.paper.fig7 import Fig7Config, _on_grid, replay
 from margnet.sim.sensors import SensorConfig
+from margnet.trajectories.rough import compare_positions, highpass2
 
 T10 = "10_undisturbed_slow_translation_A"
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet import frames
 from margnet.cli import main
+from margnet.core import frames
 from margnet.filters import GRDConfig, run_filter
 from margnet.filters.common import quat_from_acc_mag
 from margnet.filters.metrics import benchmark_madgwick_init, broad_rmse, error_angles
@@ -67,7 +67,7 @@ def test_rmse_uses_movement_and_skips_nan_reference():
     r = broad_rmse(est, ref, mv)
     assert math.isclose(r["heading"], math.sqrt((1 + 4 + 16) / 3), rel_tol=1e-9)
     assert math.isclose(r["total"], r["heading"], rel_tol=1e-9) and r["inclination"] < 1e-6
-    from margnet.errors import DataError
+    from margnet.core.errors import DataError
 
     with pytest.raises(DataError, match="no movement sample"):
         broad_rmse(est, ref, np.zeros(6, bool))

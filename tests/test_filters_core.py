@@ -9,9 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet import frames
-from margnet.config import from_dict
-from margnet.errors import ConfigError, DataError
+from margnet.core import frames
+from margnet.core.config import from_dict
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.records import MargRecord
 from margnet.filters import (
     FILTERS,
     EKFConfig,
@@ -27,7 +28,6 @@ from margnet.filters.common import quat_from_acc_mag
 from margnet.filters.ekf import _meas_jac, run_ekf
 from margnet.filters.grd import run_grd
 from margnet.filters.synth import EARTH_FIELD_UT, axis_aligned_rotations, static_marg, synthetic_marg
-from margnet.records import MargRecord
 
 NINE = ("EKF", "GRD", "VQF")
 

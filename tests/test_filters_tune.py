@@ -6,15 +6,15 @@ import h5py
 import numpy as np
 import pytest
 
-from margnet import frames
 from margnet.cli import main
-from margnet.config import load_config
-from margnet.errors import ConfigError
+from margnet.core import frames
+from margnet.core.config import load_config
+from margnet.core.errors import ConfigError
+from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.filters import FilterConfig, run_filter
 from margnet.filters.synth import EARTH_FIELD_UT, synthetic_marg
-from margnet.filters.tune import TuneConfig, config_toml, tune
 from margnet.io.database import write_database
-from margnet.records import MargRecord, Scenario, TruthRecord
+from margnet.paper.tune import TuneConfig, config_toml, tune
 
 
 def _scenario(i, n, rate, **kw):

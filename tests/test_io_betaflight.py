@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from _real_synth import H_EARTH_UT, marg_from_truth, truth
-from margnet.errors import DataError
-from margnet.frames import GRAVITY_MPS2, NWU_TO_ENU, matrix_to_quat, quat_angle, quat_to_euler, quat_to_matrix
+from margnet.core.errors import DataError
+from margnet.core.frames import GRAVITY_MPS2, NWU_TO_ENU, matrix_to_quat, quat_angle, quat_to_euler, quat_to_matrix
 from margnet.io.betaflight import (
     BetaflightConfig,
     _scales,
@@ -26,7 +26,7 @@ from margnet.io.betaflight import (
     read_headers,
 )
 from margnet.io.logs import log_kind, read_logs
-from margnet.rough import RoughConfig, initial_attitude, mahony_attitude
+from margnet.trajectories.rough import RoughConfig, initial_attitude, mahony_attitude
 
 ACC_1G = 2048
 MAG_SCALE = 100.0 / 1090.0

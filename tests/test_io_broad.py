@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import scipy.io as sio
 
-from margnet import frames
-from margnet.errors import DataError
+from margnet.core import frames
+from margnet.core.errors import DataError
 from margnet.io.broad import list_broad_trials, read_broad, read_reference_results
 
 

@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _real_synth import marg_from_truth, truth
-from margnet.errors import ConfigError, DataError
-from margnet.frames import FRD_TO_FLU, GRAVITY_MPS2
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.frames import FRD_TO_FLU, GRAVITY_MPS2
 from margnet.io.generic import (
     ChannelSpec,
     LogMapping,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from margnet.errors import DataError
+from margnet.core.errors import DataError
+from margnet.core.records import Trajectory
 from margnet.io.trajectory import read_trajectories, write_trajectories
-from margnet.records import Trajectory
 
 
 def _traj(n=50, name="a"):

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet.errors import ConfigError
-from margnet.frames import G_WORLD_MPS2, GRAVITY_MPS2, quat_from_euler, quat_rotate_inv, wrap_angle
+from margnet.core.errors import ConfigError
+from margnet.core.frames import G_WORLD_MPS2, GRAVITY_MPS2, quat_from_euler, quat_rotate_inv, wrap_angle
 from margnet.io.trajectory import read_trajectories, write_trajectories
-from margnet.maneuvers import KINDS, ManeuverConfig, flat_attitude, generate, resample, septic
+from margnet.trajectories.maneuvers import KINDS, ManeuverConfig, flat_attitude, generate, resample, septic
 
 G = GRAVITY_MPS2
 

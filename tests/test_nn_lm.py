@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from margnet.errors import ConfigError
+from margnet.core.errors import ConfigError
 from margnet.nn import LMConfig, Network, architecture, initialize
 from margnet.nn import _torchnet as tn
 from margnet.nn.lm import LMTrainer, train_lm

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from margnet.errors import DataError, ModelFileError
+from margnet.core.errors import DataError, ModelFileError
 from margnet.nn import Estimator, MinMax, Network, architecture, initialize
 from margnet.nn.modelfile import META_KEY
 

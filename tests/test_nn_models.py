@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet.errors import ConfigError, DataError
+from margnet.core.errors import ConfigError, DataError
 from margnet.nn import MinMax, Network, architecture, count_parameters, delay_embed, flops_per_sample, initialize
 from margnet.nn.init import calcnw
 from margnet.nn.models import tensor_shapes

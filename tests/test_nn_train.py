@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from margnet.errors import ConfigError, DataError
-from margnet.evaluate.metrics import r_xyza
+from margnet.core.errors import ConfigError, DataError
+from margnet.metrics.correlation import r_xyza
 from margnet.nn import Estimator, FastConfig, LMConfig, TrainConfig, evaluate, fit
 from margnet.nn.synthetic import COLUMNS, SPEC, make_task
 

@@ -8,10 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import freqz
 
+from margnet.core.errors import DataError
 from margnet.dataset import DatasetConfig, resampler
-from margnet.errors import DataError
 from margnet.io.broad import read_broad
-from margnet.optical import (
+from margnet.real.optical import (
     OpticalConfig,
     agreement,
     band_cutoff_hz,

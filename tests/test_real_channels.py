@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.frames import quat_angle
+from margnet.core.records import MargRecord
 from margnet.dataset import DatasetConfig, process_scenario, record_channels, resampler
-from margnet.errors import ConfigError, DataError
-from margnet.frames import quat_angle
-from margnet.records import MargRecord
 from test_dataset import analytic_scenario
 
 

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from _real_synth import crop_broad
-from margnet.broadset import BroadDatasetConfig, broad_scenario, build_broad_dataset
 from margnet.cli import main
+from margnet.core.errors import ConfigError
 from margnet.dataset import Dataset
-from margnet.errors import ConfigError
-from margnet.evaluate.metrics import r_xyza
 from margnet.io.broad import read_broad
+from margnet.metrics.correlation import r_xyza
 from margnet.nn import Estimator
-from margnet.optical import band_limit
-from margnet.validate import ValidateConfig, validate_broad, window_errors, window_starts
+from margnet.real.broadset import BroadDatasetConfig, broad_scenario, build_broad_dataset
+from margnet.real.optical import band_limit
+from margnet.real.validate import ValidateConfig, validate_broad, window_errors, window_starts
 
 TRIALS = ("10_undisturbed_slow_translation_A", "11_undisturbed_slow_translation_B",
           "15_undisturbed_fast_translation_A", "06_undisturbed_fast_rotation_A")

@@ -12,9 +12,9 @@ from scipy.signal import butter, lfilter
 
 from _real_synth import marg_from_truth, truth
 from margnet.cli import main
-from margnet.config import from_dict
-from margnet.errors import ConfigError
-from margnet.frames import (
+from margnet.core.config import from_dict
+from margnet.core.errors import ConfigError
+from margnet.core.frames import (
     quat_angle,
     quat_from_euler,
     quat_from_rotvec,
@@ -22,9 +22,9 @@ from margnet.frames import (
     quat_normalize,
     quat_to_euler,
 )
+from margnet.core.records import MargRecord
 from margnet.io.trajectory import read_trajectories, write_trajectories
-from margnet.records import MargRecord
-from margnet.rough import (
+from margnet.trajectories.rough import (
     RoughConfig,
     compare_positions,
     complementary,

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from margnet.errors import ConfigError
-from margnet.frames import GRAVITY_MPS2
-from margnet.maneuvers import generate
+from margnet.core.errors import ConfigError
+from margnet.core.frames import GRAVITY_MPS2
 from margnet.sim.bench import BenchConfig, BenchParams, LinkConfig, mass_matrix, run_bench
+from margnet.trajectories.maneuvers import generate
 
 P = BenchParams.from_config(BenchConfig())
 

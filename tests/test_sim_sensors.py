@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from margnet.errors import ConfigError
-from margnet.frames import GRAVITY_MPS2, quat_to_matrix
-from margnet.records import Trajectory, TruthRecord
+from margnet.core.errors import ConfigError
+from margnet.core.frames import GRAVITY_MPS2, quat_to_matrix
+from margnet.core.records import Trajectory, TruthRecord
 from margnet.sim.magnetic import MagneticConfig, dipole_field, draw_disturbances, earth_field_enu, field_world
 from margnet.sim.sensors import SensorConfig, SensorErrors, draw_errors, measure, quantize
 from margnet.sim.simulate import SimConfig, Task, simulate_scenario

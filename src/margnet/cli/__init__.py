@@ -2,7 +2,7 @@
 
 Sub-commands live in their own modules (``margnet.cli.<module>``) and are imported
 only when used, so ``margnet --help`` stays fast (no torch / numba import).
-User errors (:class:`~margnet.errors.MargnetError`) print one line and exit 2.
+User errors (:class:`~margnet.core.errors.MargnetError`) print one line and exit 2.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import sys
 
 import click
 
-from .. import __version__
-from ..errors import MargnetError
+from margnet import __version__
+from margnet.core.errors import MargnetError
 
 # name -> (module, attribute, one-line help shown by `margnet --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -87,7 +87,7 @@ def cli():
 @cli.command("version")
 def version_cmd():
     """Print the code version recorded in outputs."""
-    from ..provenance import code_version
+    from margnet.core.provenance import code_version
 
     click.echo(code_version())
 

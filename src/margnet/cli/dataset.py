@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import json_option, progress
+from margnet.cli.common import json_option, progress
 
 
 @click.command("channels")
@@ -16,7 +16,7 @@ def channels(spec: str):
     Tokens: Acc Gyr Mag EKFe EKFq GRDe GRDq EKFa GRDa ANGe ANGq IMUf VQFe VQFq VQFa;
     a ``-COLUMN`` suffix leaves that column out (channel-skip test).
     """
-    from ..channels import columns
+    from margnet.features.channels import columns
 
     cols = columns(spec)
     for c in cols:
@@ -48,10 +48,10 @@ def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, j
     """Build the NN dataset from the database DB (1 kHz) into --out."""
     import dataclasses
 
-    from ..config import load_config
-    from ..dataset import DatasetConfig, build_dataset
-    from ..errors import ConfigError
-    from ..provenance import write_json_atomic
+    from margnet.core.config import load_config
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import write_json_atomic
+    from margnet.dataset import DatasetConfig, build_dataset
 
     cfg = load_config(DatasetConfig, config_path) if config_path else DatasetConfig()
     changes = {}
@@ -90,8 +90,8 @@ def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, j
 @json_option
 def info(path, json_path):
     """Describe a dataset file: rate, source, channels, splits."""
-    from ..dataset import Dataset, describe
-    from ..provenance import write_json_atomic
+    from margnet.core.provenance import write_json_atomic
+    from margnet.dataset import Dataset, describe
 
     d = describe(Dataset.open(path))
     click.echo(f"{d['path']}: {d['rate_hz']:g} Hz (decimation {d['decimation']}, "

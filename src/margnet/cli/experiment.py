@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import ConfigError
+from margnet.core.errors import ConfigError
 
 
 def sweep_options(f):
@@ -31,22 +31,22 @@ def sweep_options(f):
 
 
 def _sweep(scheduler, workers, no_dask, retries, fresh, dashboard):
-    from ..evaluate.sweep import SweepOptions
+    from margnet.paper.sweep import SweepOptions
 
     return SweepOptions(scheduler=scheduler, n_workers=workers, no_dask=no_dask, retries=retries, fresh=fresh,
                         dashboard_address=dashboard)
 
 
 def _say(msg: str) -> None:
-    from .common import console
+    from margnet.cli.common import console
 
     console.print(msg, highlight=False, soft_wrap=True)
 
 
 def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
-    from ..config import from_dict, to_dict
-    from ..evaluate.experiments import ExperimentConfig
-    from ..evaluate.reproduce import load_overrides
+    from margnet.core.config import from_dict, to_dict
+    from margnet.paper.experiments import ExperimentConfig
+    from margnet.paper.reproduce import load_overrides
 
     data = to_dict(ExperimentConfig())
     if cfg_path:
@@ -85,9 +85,9 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
 @sweep_options
 def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_config, fine, cfg_path, **sw):
     """Run one experiment of the paper on DATASET; writes OUT/report.md, figures and results.json."""
-    from ..config import to_dict
-    from ..evaluate import report
-    from ..evaluate.reproduce import build_report, run_experiment, write_figures, write_results
+    from margnet.core.config import to_dict
+    from margnet.paper import report
+    from margnet.paper.reproduce import build_report, run_experiment, write_figures, write_results
 
     t0 = time.perf_counter()
     ecfg = _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine)
@@ -117,9 +117,9 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
 @sweep_options
 def reproduce(scale, out, repeats, seed, database, dataset, experiments, cfg_path, **sw):
     """Database -> dataset -> all experiments -> OUT/report.md, PNG figures and OUT/results.json."""
-    from ..evaluate import report
-    from ..evaluate.reproduce import headline_markdown, load_overrides, make_config
-    from ..evaluate.reproduce import reproduce as run
+    from margnet.paper import report
+    from margnet.paper.reproduce import headline_markdown, load_overrides, make_config
+    from margnet.paper.reproduce import reproduce as run
 
     over = load_overrides(cfg_path) if cfg_path else {}
     if repeats is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import console, json_option, progress
+from margnet.cli.common import console, json_option, progress
 
 
 def _say(key: str, value) -> None:
@@ -47,11 +47,11 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     """
     from pathlib import Path
 
-    from ..errors import ConfigError
-    from ..nn import Estimator
-    from ..nn import export_c as xc
-    from ..nn import export_chain as xch
-    from ..provenance import code_version, write_json_atomic
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.export import c_model as xc
+    from margnet.export import chain as xch
+    from margnet.nn import Estimator
 
     if iterations < 1:
         raise ConfigError("--iterations must be >= 1")
@@ -154,7 +154,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                     _say("m4_double_helpers", len(m4["double_helpers"]))
                 step("Cortex-M4 objects")
         if onnx_path:
-            from ..nn import export_onnx as xo
+            from margnet.export import onnx as xo
 
             q = xo.write_onnx(est, onnx_path, onnx_dtype)
             summary["files"].append(str(q))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from .common import console, json_option, progress
+from margnet.cli.common import console, json_option, progress
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_BROAD = REPO.parent / "shared" / "data" / "broad"
@@ -20,8 +20,8 @@ TABLE_FILTERS = ("EKF", "GRD", "VQF")
 
 
 def _load_filter_config(path):
-    from ..config import load_config
-    from ..filters import FilterConfig
+    from margnet.core.config import load_config
+    from margnet.filters import FilterConfig
 
     return FilterConfig() if path is None else load_config(FilterConfig, path)
 
@@ -45,9 +45,9 @@ def broad_table(data_dir, fcfg, beta: float = BROAD_BETA, show_progress: bool = 
     """
     import numpy as np
 
-    from ..filters import GRDConfig, run_filter
-    from ..filters.metrics import METRICS, broad_rmse
-    from ..io.broad import list_broad_trials, read_broad, read_reference_results
+    from margnet.filters import GRDConfig, run_filter
+    from margnet.filters.metrics import METRICS, broad_rmse
+    from margnet.io.broad import list_broad_trials, read_broad, read_reference_results
 
     files = list_broad_trials(data_dir)
     fcfg.grd = GRDConfig(beta=beta, legacy_c_field=False)
@@ -82,7 +82,7 @@ def broad_table(data_dir, fcfg, beta: float = BROAD_BETA, show_progress: bool = 
 
 
 def _rows(result, extra):
-    from ..filters.metrics import METRICS
+    from margnet.filters.metrics import METRICS
 
     head = ["trial"] + [f"{f} {m}" for f in TABLE_FILTERS for m in METRICS]
     head += [f"GRD-C {m}" for m in METRICS] + [f"published {m}" for m in METRICS]
@@ -150,9 +150,9 @@ def broad_cmd(data_dir, json_path, out_dir, config_path, beta, no_progress):
     from rich.console import Console
     from rich.table import Table
 
-    from ..errors import ConfigError
-    from ..filters.common import check_gain
-    from ..provenance import write_json_atomic, write_text_atomic
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import write_json_atomic, write_text_atomic
+    from margnet.filters.common import check_gain
 
     beta = check_gain("--beta", beta)
     if beta == 0:
@@ -194,9 +194,9 @@ def broad_cmd(data_dir, json_path, out_dir, config_path, beta, no_progress):
 @click.option("--no-progress", is_flag=True, help="Hide the progress bar.")
 def tune_cmd(db_path, out_path, config_path, no_progress):
     """Choose GRD beta and EKF noise levels by grid search on simulated data (orientation RMSE vs truth)."""
-    from ..config import load_config
-    from ..filters.tune import TuneConfig, config_toml, tune
-    from ..provenance import code_version, write_json_atomic, write_text_atomic
+    from margnet.core.config import load_config
+    from margnet.core.provenance import code_version, write_json_atomic, write_text_atomic
+    from margnet.paper.tune import TuneConfig, config_toml, tune
 
     cfg = TuneConfig() if config_path is None else load_config(TuneConfig, config_path)
     with progress(disable=no_progress) as bar:
@@ -227,13 +227,13 @@ def tune_cmd(db_path, out_path, config_path, no_progress):
 
 def _load_input(db_path, scenario, broad_path, log_path):
     """(MargRecord, description) from exactly one of the sources."""
-    from ..errors import ConfigError
+    from margnet.core.errors import ConfigError
 
     given = [x is not None for x in (db_path, broad_path, log_path)]
     if sum(given) != 1:
         raise ConfigError("give exactly one input: --db (with --scenario), --broad or --log")
     if db_path is not None:
-        from ..io.database import open_database
+        from margnet.io.database import open_database
 
         with open_database(db_path) as db:
             name = scenario if scenario is not None else db.names[0]
@@ -241,10 +241,10 @@ def _load_input(db_path, scenario, broad_path, log_path):
     if scenario is not None:
         raise ConfigError("--scenario only applies to --db")
     if broad_path is not None:
-        from ..io.broad import read_broad
+        from margnet.io.broad import read_broad
 
         return read_broad(broad_path).marg, str(broad_path)
-    from ..io.generic import read_generic
+    from margnet.io.generic import read_generic
 
     return read_generic(log_path), str(log_path)
 
@@ -265,11 +265,11 @@ def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_pat
     """Run filters on one recording and write quaternions, Euler angles and external acceleration (HDF5)."""
     import numpy as np
 
-    from ..config import to_dict
-    from ..errors import ConfigError
-    from ..filters import FILTERS, run_filter
-    from ..io.h5 import h5_create, put, put_json_attr
-    from ..provenance import code_version, write_json_atomic
+    from margnet.core.config import to_dict
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.filters import FILTERS, run_filter
+    from margnet.io.h5 import h5_create, put, put_json_attr
 
     bad = [n for n in names if n not in FILTERS]
     if bad:

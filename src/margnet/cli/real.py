@@ -11,14 +11,14 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..errors import ConfigError
-from .common import console, json_option, progress
+from margnet.cli.common import console, json_option, progress
+from margnet.core.errors import ConfigError
 
 
 def _load_rough_config(path):
     """RoughConfig from a TOML/JSON file: a ``[rough]`` table if there is one, else the top level."""
-    from ..config import load_config
-    from ..rough import RoughConfig
+    from margnet.core.config import load_config
+    from margnet.trajectories.rough import RoughConfig
 
     if path is None:
         return RoughConfig()
@@ -71,11 +71,11 @@ def rough_log(log, out, mapping, config_path, name, json_path):
     high-passes, Z by a 2 Hz complementary filter with the barometer (high-pass double
     integration without one); resampled to 1 kHz with consistent derivatives.
     """
-    from ..config import to_dict
-    from ..io.logs import load_mapping, log_kind, read_logs
-    from ..io.trajectory import write_trajectories
-    from ..provenance import code_version, write_json_atomic
-    from ..rough import rough_trajectory
+    from margnet.core.config import to_dict
+    from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.io.logs import load_mapping, log_kind, read_logs
+    from margnet.io.trajectory import write_trajectories
+    from margnet.trajectories.rough import rough_trajectory
 
     cfg = _load_rough_config(config_path)
     maps = load_mapping(mapping) if mapping else None
@@ -118,7 +118,7 @@ def rough_log(log, out, mapping, config_path, name, json_path):
 
 def _load_section(cls, path, section: str):
     """``cls`` from a TOML/JSON file: its ``[section]`` table if there is one, else the top level; defaults without."""
-    from ..config import load_config
+    from margnet.core.config import load_config
 
     if path is None:
         return cls()
@@ -158,8 +158,8 @@ def fig7(data_dir, out_dir, trials, config_path, seed, json_path):
     """Fig. 7: rough estimate on original vs modelled (bench-replayed) sensor data; r, rms, N and plots."""
     import dataclasses
 
-    from ..fig7 import Fig7Config, run_fig7
-    from ..provenance import write_json_atomic
+    from margnet.core.provenance import write_json_atomic
+    from margnet.paper.fig7 import Fig7Config, run_fig7
 
     cfg = _load_section(Fig7Config, config_path, "fig7")
     if trials:
@@ -199,8 +199,8 @@ def validate_broad_cmd(model, data_dir, trials, unseen, config_path, json_path):
     Savitzky-Golay differentiation); r_raw in the JSON is without it. Position errors: median
     over windows started every second in the movement phase from the optical state.
     """
-    from ..provenance import write_json_atomic
-    from ..validate import ValidateConfig, hkey, validate_broad
+    from margnet.core.provenance import write_json_atomic
+    from margnet.real.validate import ValidateConfig, hkey, validate_broad
 
     cfg = _load_section(ValidateConfig, config_path, "validate")
     with progress() as pb:
@@ -239,8 +239,8 @@ def broad_dataset_cmd(data_dir, out, config_path, test_trials, val_trials, seed,
     """Build a margnet dataset (margnet-dataset/1, for `margnet train`) from BROAD trials, split by trial."""
     import dataclasses
 
-    from ..broadset import BroadDatasetConfig, build_broad_dataset
-    from ..provenance import write_json_atomic
+    from margnet.core.provenance import write_json_atomic
+    from margnet.real.broadset import BroadDatasetConfig, build_broad_dataset
 
     cfg = _load_section(BroadDatasetConfig, config_path, "broad")
     changes = {}
@@ -271,11 +271,11 @@ def broad_dataset_cmd(data_dir, out, config_path, test_trials, val_trials, seed,
 @json_option
 def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
     """Check the optical true acceleration against R(opt_quat) acc - g per trial (movement phase)."""
-    from ..broadset import resolve_trials
-    from ..dataset import DatasetConfig, resampler
-    from ..io.broad import list_broad_trials, read_broad
-    from ..optical import agreement, band_limit, imu_world_acceleration, optical_truth
-    from ..provenance import code_version, write_json_atomic
+    from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.dataset import DatasetConfig, resampler
+    from margnet.io.broad import list_broad_trials, read_broad
+    from margnet.real.broadset import resolve_trials
+    from margnet.real.optical import agreement, band_limit, imu_world_acceleration, optical_truth
 
     rs_cfg = DatasetConfig(rate_hz=rate_hz)
     files = resolve_trials(list_broad_trials(data_dir), _trial_list(trials))
@@ -326,9 +326,9 @@ def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, conf
     """
     import dataclasses
 
-    from ..estimate import EstimateConfig, estimate_log, write_outputs
-    from ..io.logs import load_mapping
-    from ..provenance import write_json_atomic
+    from margnet.core.provenance import write_json_atomic
+    from margnet.io.logs import load_mapping
+    from margnet.real.estimate import EstimateConfig, estimate_log, write_outputs
 
     cfg = _load_section(EstimateConfig, config_path, "estimate")
     changes = {}

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from .common import console, json_option, progress
+from margnet.cli.common import console, json_option, progress
 
 _CONFIG_HELP = """
 \b
@@ -90,10 +90,10 @@ def simulate(scale, seed, out, config_path, classes, from_path, workers, ideal, 
     """Generate a MARG database: maneuvers -> 6-DOF test bench -> sensor model -> HDF5 (--out)."""
     import dataclasses
 
-    from ..config import load_config, to_dict
-    from ..errors import ConfigError
-    from ..provenance import write_json_atomic
-    from ..sim.simulate import SimConfig, run_simulation
+    from margnet.core.config import load_config, to_dict
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import write_json_atomic
+    from margnet.sim.simulate import SimConfig, run_simulation
 
     cfg = load_config(SimConfig, config_path) if config_path else SimConfig()
     changes = {}
@@ -116,7 +116,7 @@ def simulate(scale, seed, out, config_path, classes, from_path, workers, ideal, 
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     trajs, source = None, "maneuvers"
     if from_path is not None:
-        from ..io.trajectory import read_trajectories
+        from margnet.io.trajectory import read_trajectories
 
         trajs, source = read_trajectories(from_path), f"trajectories:{from_path}"
     with progress(disable=quiet) as bar:
@@ -147,8 +147,8 @@ def database():
 @json_option
 def stats(db, figure, json_path):
     """Acceleration std / max per axis, angular-rate and speed maxima, saturation, tracking RMS of DB."""
-    from ..provenance import write_json_atomic
-    from ..sim.stats import database_stats, fig4, format_stats
+    from margnet.core.provenance import write_json_atomic
+    from margnet.sim.stats import database_stats, fig4, format_stats
 
     s = database_stats(db)
     click.echo(format_stats(s))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import console, json_option, progress
+from margnet.cli.common import console, json_option, progress
 
 SPLITS = ("train", "validation", "test")
 
@@ -49,12 +49,12 @@ def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, 
 
     import numpy as np
 
-    from .. import channels as ch
-    from ..config import load_config
-    from ..dataset import Dataset, file_sha256
-    from ..errors import ConfigError
-    from ..nn import TrainConfig, evaluate, fit
-    from ..provenance import write_json_atomic
+    from margnet.core.config import load_config
+    from margnet.core.errors import ConfigError
+    from margnet.core.provenance import write_json_atomic
+    from margnet.dataset import Dataset, file_sha256
+    from margnet.features import channels as ch
+    from margnet.nn import TrainConfig, evaluate, fit
 
     cfg = load_config(TrainConfig, config_path) if config_path else TrainConfig()
     top = {k: v for k, v in (("arch", arch), ("hidden", hidden), ("trainer", trainer), ("init", init)) if v is not None}
@@ -144,13 +144,13 @@ def predict(model_path, dataset_path, split, out, json_path):
     """Run MODEL on a split of DATASET; prints Pearson r per axis (X, Y, Z, A)."""
     import numpy as np
 
-    from .. import channels as ch
-    from ..dataset import Dataset, file_sha256
-    from ..errors import ModelFileError
-    from ..evaluate.metrics import r_xyza
-    from ..io.h5 import h5_create, put, put_json_attr
-    from ..nn import Estimator
-    from ..provenance import code_version, write_json_atomic
+    from margnet.core.errors import ModelFileError
+    from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.dataset import Dataset, file_sha256
+    from margnet.features import channels as ch
+    from margnet.io.h5 import h5_create, put, put_json_attr
+    from margnet.metrics.correlation import r_xyza
+    from margnet.nn import Estimator
 
     est = Estimator.load(model_path)
     if not est.spec:
@@ -186,8 +186,8 @@ def predict(model_path, dataset_path, split, out, json_path):
 @json_option
 def info(model_path, json_path):
     """Describe a model file: architecture, channel spec, scaling, training, metrics, parameters (last line)."""
-    from ..nn import Estimator
-    from ..provenance import write_json_atomic
+    from margnet.core.provenance import write_json_atomic
+    from margnet.nn import Estimator
 
     est = Estimator.load(model_path)
     a = est.arch

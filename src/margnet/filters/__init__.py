@@ -22,14 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import frames
-from ..errors import ConfigError
-from ..records import MargRecord, OrientationRecord
-from .common import check_marg, first_init_index
-from .ekf import EKFConfig, EKFFilter, run_ekf
-from .external import external_acceleration
-from .grd import GRDConfig, GRDFilter, run_grd
-from .vqf_filter import VQFConfig, VQFFilter, run_vqf
+from margnet.core import frames
+from margnet.core.errors import ConfigError
+from margnet.core.records import MargRecord, OrientationRecord
+from margnet.filters.common import check_marg, first_init_index
+from margnet.filters.ekf import EKFConfig, EKFFilter, run_ekf
+from margnet.filters.external import external_acceleration
+from margnet.filters.grd import GRDConfig, GRDFilter, run_grd
+from margnet.filters.vqf_filter import VQFConfig, VQFFilter, run_vqf
 
 FILTERS = ("EKF", "GRD", "VQF", "EKF6", "GRD6", "VQF6")
 

@@ -22,9 +22,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .. import frames
-from ..errors import ConfigError, DataError
-from ..records import MargRecord
+from margnet.core import frames
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.records import MargRecord
 
 #: Rotation of +90 deg about z: NWU world -> ENU world (``q_enu = Q_NWU_TO_ENU (x) q_nwu``).
 Q_NWU_TO_ENU = np.array([math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])

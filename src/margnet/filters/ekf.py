@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..errors import ConfigError
-from .common import (
+from margnet.core.errors import ConfigError
+from margnet.filters.common import (
     as_quat0,
     check_gain,
     first_init_index,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import frames
-from ..errors import DataError
+from margnet.core import frames
+from margnet.core.errors import DataError
 
 
 def external_acceleration(quat_wxyz, acc_mps2) -> np.ndarray:

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..errors import ConfigError
-from .common import (
+from margnet.core.errors import ConfigError
+from margnet.filters.common import (
     Q_NWU_TO_ENU,
     as_quat0,
     check_gain,

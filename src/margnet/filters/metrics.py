@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from .. import frames
-from ..errors import DataError
+from margnet.core import frames
+from margnet.core.errors import DataError
 
 METRICS = ("total", "heading", "inclination")
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import frames
-from ..records import MargRecord
+from margnet.core import frames
+from margnet.core.records import MargRecord
 
 #: Earth field used by the synthetic sequences (uT, ENU; ~Central Europe, no declination).
 EARTH_FIELD_UT = np.array([0.0, 21.0, -44.0])

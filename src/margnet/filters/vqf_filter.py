@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
-from .common import check_gain
+from margnet.core.errors import ConfigError
+from margnet.filters.common import check_gain
 
 
 @dataclass

@@ -10,7 +10,7 @@ Conversions to SI (what the firmware logs, ``blackbox.c`` / blackbox-tools ``par
   (Betaflight 4.4+) the gyro is logged x10, so it is divided by 10 (also for columns that
   blackbox_decode already converted to deg/s or rad/s: it does not know that flag).
 * ``accSmooth[i]`` in counts of ``acc_1G`` per g (header ``acc_1G``): m/s^2 = raw / acc_1G
-  x 9.81 (:data:`margnet.frames.GRAVITY_MPS2`, so a level board at rest reads +9.81);
+  x 9.81 (:data:`margnet.core.frames.GRAVITY_MPS2`, so a level board at rest reads +9.81);
   columns already in ``(g)`` are x 9.81, ``(m/s/s)`` are rescaled by 9.81 / 9.80665.
 * ``magADC[i]`` is in raw sensor counts with no scale in the header; counts x
   :attr:`BetaflightConfig.mag_scale_uT_per_lsb` (default 100/1090 uT per count: HMC5883L,
@@ -48,10 +48,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
-from ..frames import GRAVITY_MPS2
-from ..records import MargRecord
-from .generic import axes_matrix, check_columns_finite, check_marg
+from margnet.core.errors import DataError
+from margnet.core.frames import GRAVITY_MPS2
+from margnet.core.records import MargRecord
+from margnet.io.generic import axes_matrix, check_columns_finite, check_marg
 
 #: first header line of every blackbox log (also the separator between logs of one file)
 LOG_START = b"H Product:Blackbox flight data recorder by Nicholas Sherlock"

@@ -16,7 +16,7 @@ info           str     description (optional)
 In HDF5 a key may be a dataset or a root attribute, and MATLAB-style transposed
 ``(3, N)`` arrays are accepted. NaN handling: the optical reference may hold NaN rows
 (kept; the metrics skip them); the IMU channels must be complete -- a NaN there means a
-damaged file and raises :class:`~margnet.errors.DataError`.
+damaged file and raises :class:`~margnet.core.errors.DataError`.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
-from ..records import MargRecord
+from margnet.core.errors import DataError
+from margnet.core.records import MargRecord
 
 SUFFIXES = (".mat", ".hdf5", ".h5")
 _KEYS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "opt_pos", "movement", "sampling_rate")
@@ -67,7 +67,7 @@ def _first_line(e: Exception) -> str:
 
 
 def _load_h5(path: Path) -> dict:
-    from .h5 import h5_open
+    from margnet.io.h5 import h5_open
 
     out = {}
     with h5_open(path, "BROAD trial") as f:

@@ -29,11 +29,11 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ..errors import DataError
-from ..frames import GRAVITY_MPS2
-from ..provenance import code_version
-from ..records import MargRecord, Scenario, TruthRecord
-from .h5 import get_json_attr, h5_create, h5_open, put, put_json_attr, require
+from margnet.core.errors import DataError
+from margnet.core.frames import GRAVITY_MPS2
+from margnet.core.provenance import code_version
+from margnet.core.records import MargRecord, Scenario, TruthRecord
+from margnet.io.h5 import get_json_attr, h5_create, h5_open, put, put_json_attr, require
 
 FORMAT = "margnet-database/1"
 
@@ -61,7 +61,7 @@ def _config_json(config) -> Any:
         return {}
     if isinstance(config, dict):
         return config
-    from ..config import to_dict
+    from margnet.core.config import to_dict
 
     return to_dict(config)
 
@@ -280,7 +280,7 @@ class Database:
         return a
 
     def load(self, name: str) -> Scenario:
-        """Full scenario (truth + sensors) as a :class:`~margnet.records.Scenario`."""
+        """Full scenario (truth + sensors) as a :class:`~margnet.core.records.Scenario`."""
         g = self._group(name)
         rate = self.rate_hz
         t = self.array(name, "t_s")

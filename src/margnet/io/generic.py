@@ -27,7 +27,7 @@ the body axes, e.g. for an FRD sensor logging g and deg/s in milliseconds::
 time without gaps, no NaN, and unit plausibility (``|acc|`` near 9.81 m/s^2, gyro
 magnitudes inside a MEMS gyro's range and consistent with the magnetometer's rotation,
 ``|mag|`` near the Earth field). Each failure is one-line
-:class:`~margnet.errors.DataError` naming the file and the column.
+:class:`~margnet.core.errors.DataError` naming the file and the column.
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import DataError
-from ..frames import GRAVITY_MPS2
-from ..records import MargRecord
+from margnet.core.errors import DataError
+from margnet.core.frames import GRAVITY_MPS2
+from margnet.core.records import MargRecord
 
 # --- units ------------------------------------------------------------------------------
 # factor to SI (s, m/s^2, rad/s, uT, m); keys are matched case-insensitively per channel,
@@ -129,7 +129,7 @@ class ChannelSpec:
 
 @dataclass
 class LogMapping:
-    """Column/unit mapping of a generic log (TOML/JSON via :func:`margnet.config.load_config`).
+    """Column/unit mapping of a generic log (TOML/JSON via :func:`margnet.core.config.load_config`).
 
     Empty channel specs fall back to the default names of the module docstring; ``mag`` and
     ``baro`` are optional unless their spec names columns. ``rate_hz`` (Hz) synthesises the
@@ -428,7 +428,7 @@ def _load_csv(p: Path, m: LogMapping):
 
 
 def _load_hdf5(p: Path, m: LogMapping):
-    from .h5 import h5_open
+    from margnet.io.h5 import h5_open
 
     raw: dict[str, np.ndarray] = {}
     names: dict[str, str] = {}

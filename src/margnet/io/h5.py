@@ -10,8 +10,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..errors import DataError
-from ..provenance import atomic_path
+from margnet.core.errors import DataError
+from margnet.core.provenance import atomic_path
 
 
 @contextlib.contextmanager

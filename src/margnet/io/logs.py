@@ -22,11 +22,11 @@ import json
 import tomllib
 from pathlib import Path
 
-from ..config import from_dict
-from ..errors import ConfigError, DataError
-from ..records import MargRecord
-from .betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
-from .generic import LogMapping, read_generic
+from margnet.core.config import from_dict
+from margnet.core.errors import ConfigError, DataError
+from margnet.core.records import MargRecord
+from margnet.io.betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
+from margnet.io.generic import LogMapping, read_generic
 
 _H5 = (".h5", ".hdf5", ".hdf")
 
@@ -67,7 +67,7 @@ def log_kind(path) -> str:
     if suf == ".mat":
         return "broad"
     if suf in _H5 or head.startswith(b"\x89HDF"):
-        from .h5 import h5_open
+        from margnet.io.h5 import h5_open
 
         with h5_open(p, "log file") as f:
             return "broad" if "imu_acc" in f or "imu_acc" in f.attrs else "generic-hdf5"
@@ -95,7 +95,7 @@ def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on
     elif kind == "betaflight-csv":
         recs = [read_betaflight_csv(p, bf)]
     elif kind == "broad":
-        from .broad import read_broad
+        from margnet.io.broad import read_broad
 
         recs = [read_broad(p).marg]
     else:

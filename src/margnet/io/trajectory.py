@@ -7,7 +7,7 @@ Layout::
         t_s (N,)  q_d (N,6)  qd_d (N,6)  qdd_d (N,6)
 
 ``q_d`` columns are ``[x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad]`` (world ENU,
-ZYX Euler, unwrapped); see :class:`margnet.records.Trajectory`.
+ZYX Euler, unwrapped); see :class:`margnet.core.records.Trajectory`.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
-from ..provenance import code_version
-from ..records import Trajectory
-from .h5 import get_json_attr, h5_create, h5_open, put, put_json_attr, require
+from margnet.core.errors import DataError
+from margnet.core.provenance import code_version
+from margnet.core.records import Trajectory
+from margnet.io.h5 import get_json_attr, h5_create, h5_open, put, put_json_attr, require
 
 FORMAT = "margnet-trajectories/1"
 _UNITS = {"t_s": "s", "q_d": "m,m,m,rad,rad,rad", "qd_d": "m/s,m/s,m/s,rad/s,rad/s,rad/s",

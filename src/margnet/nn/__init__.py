@@ -9,15 +9,15 @@ Public API::
 torch is imported only by the trainers, so loading a model and predicting stays light.
 """
 
-from .configs import FastConfig, LMConfig
-from .estimator import Estimator
-from .flops import flops_per_sample
-from .init import initialize
-from .modelfile import FORMAT as MODEL_FORMAT
-from .modelfile import load_model, save_model
-from .models import ARCHS, Architecture, Network, architecture, count_parameters, delay_embed, tensor_shapes
-from .scaling import MinMax
-from .training import TrainConfig, evaluate, fit
+from margnet.nn.configs import FastConfig, LMConfig
+from margnet.nn.estimator import Estimator
+from margnet.nn.flops import flops_per_sample
+from margnet.nn.init import initialize
+from margnet.nn.modelfile import FORMAT as MODEL_FORMAT
+from margnet.nn.modelfile import load_model, save_model
+from margnet.nn.models import ARCHS, Architecture, Network, architecture, count_parameters, delay_embed, tensor_shapes
+from margnet.nn.scaling import MinMax
+from margnet.nn.training import TrainConfig, evaluate, fit
 
 __all__ = [
     "ARCHS", "Architecture", "Estimator", "FastConfig", "LMConfig", "MODEL_FORMAT", "MinMax", "Network",

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..errors import ConfigError
-from .models import Architecture, layer_sources
+from margnet.core.errors import ConfigError
+from margnet.nn.models import Architecture, layer_sources
 
 
 def resolve_device(device: str) -> torch.device:

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, ModelFileError, check_finite
-from .flops import flops_per_sample
-from .modelfile import arch_to_meta, load_model, save_model
-from .models import Architecture, Network, delay_embed, layer_sources
-from .scaling import MinMax
+from margnet.core.errors import DataError, ModelFileError, check_finite
+from margnet.nn.flops import flops_per_sample
+from margnet.nn.modelfile import arch_to_meta, load_model, save_model
+from margnet.nn.models import Architecture, Network, delay_embed, layer_sources
+from margnet.nn.scaling import MinMax
 
 
 class Estimator:
@@ -57,7 +57,7 @@ class Estimator:
 
     def metadata(self) -> dict:
         """The full JSON metadata written to a model file."""
-        from ..provenance import code_version
+        from margnet.core.provenance import code_version
 
         meta = {
             "arch": arch_to_meta(self.arch), "n_in": self.n_in, "n_out": self.net.n_out,

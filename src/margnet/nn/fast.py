@@ -29,10 +29,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ..errors import ConfigError
-from . import _torchnet as tn
-from .configs import FastConfig
-from .models import Network
+from margnet.core.errors import ConfigError
+from margnet.nn import _torchnet as tn
+from margnet.nn.configs import FastConfig
+from margnet.nn.models import Network
 
 
 def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None = None, seed: int = 0,
@@ -45,8 +45,8 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
     """
     cfg = cfg or FastConfig()
     if cfg.method == "lm":
-        from .configs import LMConfig
-        from .lm import train_lm
+        from margnet.nn.configs import LMConfig
+        from margnet.nn.lm import train_lm
 
         lm_cfg = LMConfig(epochs=cfg.epochs, max_fail=cfg.patience_or_default, max_time_s=cfg.max_time_s,
                           device=cfg.device, subsample=cfg.subsample)

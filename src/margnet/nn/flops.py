@@ -26,8 +26,8 @@ its mapminmax count is per channel, not per tap.
 
 from __future__ import annotations
 
-from ..errors import ConfigError
-from .models import Architecture, count_parameters
+from margnet.core.errors import ConfigError
+from margnet.nn.models import Architecture, count_parameters
 
 CONVENTIONS = {
     # per weight, per bias, per logsig neuron, per scaled input channel, per scaled output

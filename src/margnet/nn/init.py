@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
-from .models import Network, layer_sources
+from margnet.core.errors import ConfigError
+from margnet.nn.models import Network, layer_sources
 
 INITS = ("nguyen-widrow", "glorot")
 #: Active input range of logsig used by MATLAB (``logsig('active')``).

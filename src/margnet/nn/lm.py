@@ -31,9 +31,9 @@ import numpy as np
 import torch
 from scipy.linalg.blas import dsyrk
 
-from . import _torchnet as tn
-from .configs import LMConfig
-from .models import Network
+from margnet.nn import _torchnet as tn
+from margnet.nn.configs import LMConfig
+from margnet.nn.models import Network
 
 
 class _Data:

@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, ModelFileError
-from ..provenance import atomic_path
-from .models import Architecture, Network, architecture, tensor_shapes
-from .scaling import MinMax
+from margnet.core.errors import ConfigError, ModelFileError
+from margnet.core.provenance import atomic_path
+from margnet.nn.models import Architecture, Network, architecture, tensor_shapes
+from margnet.nn.scaling import MinMax
 
 FORMAT = "margnet-model/1"
 META_KEY = "margnet"

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError, DataError
+from margnet.core.errors import ConfigError, DataError
 
 ARCHS = ("cfnn1", "cfnn2", "ftdnn")
 #: Tapped-delay-line taps of the FTDNN: the current sample and delays 1:3 (16 -> 64 inputs).

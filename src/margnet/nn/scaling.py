@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DataError, ModelFileError
+from margnet.core.errors import DataError, ModelFileError
 
 
 @dataclass

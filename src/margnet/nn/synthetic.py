@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from ..frames import G_WORLD_MPS2, GRAVITY_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
+from margnet.core.frames import G_WORLD_MPS2, GRAVITY_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
 
 #: Column names of the synthetic inputs, identical to ``channels.columns("AccGyrMagGRDeIMUf")``.
 COLUMNS = ("AX", "AY", "AZ", "GX", "GY", "GZ", "MX", "MY", "MZ", "GrdX", "GrdY", "GrdZ",

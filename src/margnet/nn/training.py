@@ -14,13 +14,13 @@ from typing import Literal
 
 import numpy as np
 
-from ..config import to_dict
-from ..errors import DataError, check_finite
-from .configs import FastConfig, LMConfig
-from .estimator import Estimator
-from .init import initialize
-from .models import Network, architecture, delay_embed
-from .scaling import MinMax
+from margnet.core.config import to_dict
+from margnet.core.errors import DataError, check_finite
+from margnet.nn.configs import FastConfig, LMConfig
+from margnet.nn.estimator import Estimator
+from margnet.nn.init import initialize
+from margnet.nn.models import Network, architecture, delay_embed
+from margnet.nn.scaling import MinMax
 
 
 @dataclass
@@ -123,7 +123,7 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     def on_epoch(rec: dict, x) -> None:
         if callback is None:
             return
-        from ..evaluate.metrics import pearson_r
+        from margnet.core.stats import pearson_r
 
         out = dict(rec)
         if watched:
@@ -139,11 +139,11 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     sub_k = cfg.lm.subsample if cfg.trainer == "lm" else (cfg.fast.subsample if cfg.fast.method == "lm" else 1)
     t0 = time.perf_counter()
     if cfg.trainer == "lm":
-        from .lm import train_lm
+        from margnet.nn.lm import train_lm
 
         result = train_lm(net, s_out.gain, tr, va, cfg.lm, callback=on_epoch)
     else:
-        from .fast import train_fast
+        from margnet.nn.fast import train_fast
 
         result = train_fast(net, s_out.gain, tr, va, cfg.fast, seed=seed, callback=on_epoch)
     net.set_flat(result.flat)
@@ -163,7 +163,7 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
 
 def evaluate(est: Estimator, splits: dict[str, Split], dtype=np.float64) -> dict[str, dict[str, float]]:
     """Pearson r (X, Y, Z, A) of ``est`` on each ``name -> (X, Y, seg)``."""
-    from ..evaluate.metrics import r_xyza
+    from margnet.core.stats import r_xyza
 
     out = {}
     for name, (X, Y, seg) in splits.items():

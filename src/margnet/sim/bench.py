@@ -5,7 +5,7 @@ gimbal of three revolute joints: yaw about the vertical, pitch about the yawed y
 roll about the pitched x axis (the ZYX Euler chain, ``R = Rz(yaw) Ry(pitch) Rx(roll)``).
 All gimbal axes intersect at the MARG unit, so the prismatic coordinates *are* the MARG
 position and the gimbal angles *are* its ZYX Euler angles. Public arrays use the joint
-order of :class:`margnet.records.Trajectory`: ``[x, y, z, roll, pitch, yaw]``; the kernels
+order of :class:`margnet.core.records.Trajectory`: ``[x, y, z, roll, pitch, yaw]``; the kernels
 use the chain order ``[x, y, z, yaw, pitch, roll]`` internally.
 
 Dynamics. Each link ``i`` has mass ``m_i``, centre-of-mass offset ``c_i`` (m, link frame)
@@ -45,8 +45,8 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
-from ..errors import ConfigError
-from ..frames import GRAVITY_MPS2
+from margnet.core.errors import ConfigError
+from margnet.core.frames import GRAVITY_MPS2
 
 #: storage order [x, y, z, roll, pitch, yaw] -> chain order [x, y, z, yaw, pitch, roll]
 TO_CHAIN = np.array([0, 1, 2, 5, 4, 3])

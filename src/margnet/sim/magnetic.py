@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ConfigError
+from margnet.core.errors import ConfigError
 
 #: mu0 / (4 pi) in uT m / (A m^2)
 MU0_4PI_UT = 0.1

@@ -63,9 +63,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import bilinear, butter, lfilter
 
-from ..errors import ConfigError
-from ..frames import GRAVITY_MPS2
-from ..records import MargRecord, TruthRecord
+from margnet.core.errors import ConfigError
+from margnet.core.frames import GRAVITY_MPS2
+from margnet.core.records import MargRecord, TruthRecord
 
 DEG = np.pi / 180.0
 

@@ -28,9 +28,9 @@ from typing import Literal
 
 import numpy as np
 
-from ..config import to_dict
-from ..errors import ConfigError
-from ..frames import (
+from margnet.core.config import to_dict
+from margnet.core.errors import ConfigError
+from margnet.core.frames import (
     G_WORLD_MPS2,
     GRAVITY_MPS2,
     euler_rates_to_body_rates,
@@ -38,11 +38,11 @@ from ..frames import (
     quat_from_euler,
     quat_to_matrix,
 )
-from ..maneuvers import KINDS, ManeuverConfig, check_kind, generate, resample
-from ..records import Scenario, Trajectory, TruthRecord
-from .bench import JOINTS, BenchConfig, run_bench
-from .magnetic import Disturbances, MagneticConfig, draw_disturbances, earth_field_enu, field_world
-from .sensors import SensorConfig, draw_errors, measure
+from margnet.core.records import Scenario, Trajectory, TruthRecord
+from margnet.sim.bench import JOINTS, BenchConfig, run_bench
+from margnet.sim.magnetic import Disturbances, MagneticConfig, draw_disturbances, earth_field_enu, field_world
+from margnet.sim.sensors import SensorConfig, draw_errors, measure
+from margnet.trajectories.maneuvers import KINDS, ManeuverConfig, check_kind, generate, resample
 
 #: scale presets: total duration (s), scenario duration range (s), minimum scenario count
 PRESETS: dict[str, dict] = {
@@ -265,7 +265,7 @@ def run_simulation(cfg: SimConfig, seed: int, out: str | Path, *, workers: int |
         ``{"scenarios", "duration_s", "samples", "wall_s", "tracking_rms"}``, the last
         being :func:`overall_tracking` (m for x, y, z; rad for roll, pitch, yaw).
     """
-    from ..io.database import DatabaseWriter
+    from margnet.io.database import DatabaseWriter
 
     t0 = time.perf_counter()
     cfg = cfg.resolved()

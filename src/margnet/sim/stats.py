@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frames import GRAVITY_MPS2, quat_to_euler
-from .bench import JOINTS
-from .simulate import overall_tracking
+from margnet.core.frames import GRAVITY_MPS2, quat_to_euler
+from margnet.sim.bench import JOINTS
+from margnet.sim.simulate import overall_tracking
 
 #: Stated envelope of small (250-300 mm) multirotors, for comparison only (not measured here).
 #: Sources: Betaflight 4.x default "Actual" rates top out at 670 deg/s per axis and freestyle
@@ -30,7 +30,7 @@ _UNIT = {"acc": "mps2", "gyr": "rads", "mag": "uT"}
 
 def database_stats(path: str | Path) -> dict:
     """Per-axis acceleration std / max, angular-rate max, speed max, saturation and tracking of a database."""
-    from ..io.database import open_database
+    from margnet.io.database import open_database
 
     acc_sum = np.zeros(3)
     acc_sq = np.zeros(3)
@@ -134,8 +134,8 @@ def fig4(path: str | Path, png: str | Path, classes=FIG4_CLASSES, max_s: float =
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io.database import open_database
-    from ..provenance import atomic_path
+    from margnet.core.provenance import atomic_path
+    from margnet.io.database import open_database
 
     with open_database(path) as db:
         picks = []

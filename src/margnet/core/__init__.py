@@ -1,0 +1,1 @@
+"""Core: records, frames, configs, errors, provenance (every other stage builds on these)."""

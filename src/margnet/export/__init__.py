@@ -1,0 +1,1 @@
+"""Export: the network and the onboard chain to C99 and ONNX, with verification."""

@@ -1,0 +1,1 @@
+"""Features: IMUf signal features, the channel grammar, the online channel computation."""

@@ -1,0 +1,1 @@
+"""Metrics: Pearson r, double integration over windows, trajectory errors (ATE / RTE)."""

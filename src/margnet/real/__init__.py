@@ -1,0 +1,1 @@
+"""Real data: optical truth, BROAD datasets, model inputs from logs, validation, estimation."""

@@ -1,0 +1,1 @@
+"""Trajectories: synthetic quadcopter maneuvers and rough trajectories from real logs."""
