@@ -18,6 +18,7 @@ from that sample (:func:`quat_from_acc_mag` / :func:`quat_from_acc`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -141,6 +142,140 @@ def as_quat0(q0) -> np.ndarray:
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) == 0:
         raise ConfigError(f"initial quaternion must be 4 finite numbers, not all zero; got {q0!r}")
     return q / np.linalg.norm(q)
+
+
+def sample_period_s(rate_hz) -> float:
+    """Sample period ``1 / rate_hz`` (s); raises :class:`ConfigError` unless the rate is finite and > 0."""
+    return 1.0 / check_gain("rate_hz", rate_hz, positive=True)
+
+
+def startup_quat(acc: np.ndarray, mag: np.ndarray | None, use_mag: bool) -> np.ndarray | None:
+    """Initial attitude (body -> ENU) from one sample, or None while the sample is unusable.
+
+    Parameters
+    ----------
+    acc : ndarray, (3,)
+        Accelerometer sample (m/s^2).
+    mag : ndarray, (3,) or None
+        Magnetometer sample (uT); only read when ``use_mag``.
+    use_mag : bool
+        9-axis start-up (TRIAD, needs a usable ``mag``) or 6-axis (yaw = 0).
+    """
+    if not valid_vec(acc) or (use_mag and not valid_vec(mag)):
+        return None
+    return quat_from_acc_mag(acc, mag) if use_mag else quat_from_acc(acc)
+
+
+class StreamingFilter:
+    """Start-up shared by the streaming EKF and GRD: ``update(gyr, acc, mag) -> quat_wxyz``.
+
+    The filter outputs the identity until the first usable sample (module doc), then
+    initialises from it and steps. Subclasses set ``config_cls`` and implement
+    ``_reset(q0)`` (state at attitude ``q0``, body -> ENU), ``_step(g, a, m)`` and the
+    ``quat_wxyz`` property.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Sampling rate (Hz); the step is ``1 / rate_hz``.
+    cfg : the subclass's config, optional
+    use_mag : bool
+        False gives the 6-axis variant (heading starts at yaw = 0).
+    q0_wxyz : array_like, optional
+        Initial attitude (body -> ENU); default: from the first usable acc/mag sample.
+    """
+
+    config_cls: type
+
+    def __init__(self, rate_hz: float, cfg=None, use_mag: bool = True, q0_wxyz=None):
+        self.cfg = cfg or self.config_cls()
+        self.dt = sample_period_s(rate_hz)
+        self.use_mag = bool(use_mag)
+        self.initialized = False
+        self._reset(np.array([1.0, 0.0, 0.0, 0.0]))
+        if q0_wxyz is not None:
+            self._reset(as_quat0(q0_wxyz))
+            self.initialized = True
+
+    def _reset(self, q0: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _step(self, g: np.ndarray, a: np.ndarray, m: np.ndarray) -> None:
+        raise NotImplementedError
+
+    @property
+    def quat_wxyz(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def update(self, gyr, acc, mag=None) -> np.ndarray:
+        """Process one sample (rad/s, m/s^2, uT) and return the attitude (4,)."""
+        g = np.asarray(gyr, dtype=float)
+        a = np.asarray(acc, dtype=float)
+        m = np.zeros(3) if (mag is None or not self.use_mag) else np.asarray(mag, dtype=float)
+        if g.shape != (3,) or a.shape != (3,) or m.shape != (3,):
+            raise ConfigError(f"{type(self).__name__}.update expects three 3-vectors (gyr, acc, mag)")
+        if not self.initialized:
+            q0 = startup_quat(a, m, self.use_mag)
+            if q0 is None:
+                return self.quat_wxyz  # identity until a usable sample arrives
+            self._reset(q0)
+            self.initialized = True
+        self._step(g, a, m)
+        return self.quat_wxyz
+
+
+@dataclass
+class BatchStart:
+    """Checked inputs and start-up of a batch EKF / GRD run (:func:`batch_start`).
+
+    Attributes
+    ----------
+    dt : float
+        Sample period (s).
+    gyr, acc : ndarray, (N,3)
+        C-contiguous float64 inputs.
+    mag : ndarray, (N,3) or (1,3)
+        Magnetometer; a (1,3) zero placeholder when ``use_mag`` is False (numba wants an array).
+    use_mag : bool
+        A magnetometer was given (9-axis run).
+    out : ndarray, (N,4)
+        Output quaternions, every row the identity.
+    k : int
+        First sample the filter runs from (rows before it stay the identity); -1 when
+        no sample is usable, so the whole output stays the identity.
+    q0 : ndarray, (4,) or None
+        Attitude (body -> ENU) the filter starts from at sample ``k``; None when ``k < 0``.
+    """
+
+    dt: float
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    use_mag: bool
+    out: np.ndarray
+    k: int
+    q0: np.ndarray | None
+
+
+def batch_start(gyr, acc, mag, rate_hz: float, q0_wxyz=None) -> BatchStart:
+    """The prologue of ``run_ekf`` / ``run_grd``: arrays, sample period and the start-up sample.
+
+    With ``q0_wxyz`` the run starts at sample 0 from that attitude; otherwise at the first
+    usable sample (:func:`first_init_index`), initialised from it as the streaming filters do.
+    """
+    dt = sample_period_s(rate_hz)
+    use_mag = mag is not None
+    gyr = np.ascontiguousarray(gyr, dtype=np.float64)
+    acc = np.ascontiguousarray(acc, dtype=np.float64)
+    magc = np.ascontiguousarray(mag, dtype=np.float64) if use_mag else np.zeros((1, 3))
+    out = np.empty((gyr.shape[0], 4))
+    out[:] = (1.0, 0.0, 0.0, 0.0)
+    if q0_wxyz is not None:
+        k, q0 = 0, as_quat0(q0_wxyz)
+    else:
+        k = first_init_index(acc, magc if use_mag else None)
+        q0 = None if k < 0 else startup_quat(acc[k], magc[k] if use_mag else None, use_mag)
+    return BatchStart(dt, gyr, acc, magc, use_mag, out, k, q0)
 
 
 # --- numba kernels -------------------------------------------------------------------------

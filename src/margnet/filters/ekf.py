@@ -37,14 +37,13 @@ from numba import njit
 
 from margnet.core.errors import ConfigError
 from margnet.filters.common import (
-    as_quat0,
+    StreamingFilter,
+    batch_start,
     check_gain,
     first_init_index,
     nb_canonical_into,
     nb_finite3,
     nb_valid3,
-    quat_from_acc,
-    quat_from_acc_mag,
     valid_vec,
 )
 
@@ -366,7 +365,7 @@ def _mag_ref(cfg: EKFConfig) -> np.ndarray | None:
     return h / np.linalg.norm(h)
 
 
-class EKFFilter:
+class EKFFilter(StreamingFilter):
     """Streaming EKF: ``update(gyr, acc, mag) -> quat_wxyz`` (body -> ENU, ``w >= 0``).
 
     Parameters
@@ -380,24 +379,22 @@ class EKFFilter:
         Initial attitude; default: from the first usable acc/mag sample.
     """
 
+    config_cls = EKFConfig
+
     def __init__(self, rate_hz: float, cfg: EKFConfig | None = None, use_mag: bool = True, q0_wxyz=None):
-        self.cfg = cfg or EKFConfig()
-        self.dt = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
-        self.use_mag = bool(use_mag)
-        self.initialized = False
-        self._x, self._P = _init_state(self.cfg, np.array([1.0, 0.0, 0.0, 0.0]))
+        super().__init__(rate_hz, cfg, use_mag, q0_wxyz)
         self._hE = np.zeros(3)
         self._hE_set = False
         ref = _mag_ref(self.cfg)
         if ref is not None:
             self._hE[:] = ref
             self._hE_set = True
-        if q0_wxyz is not None:
-            self._x, self._P = _init_state(self.cfg, as_quat0(q0_wxyz))
-            self.initialized = True
         self._buf = (np.empty((7, 7)), np.empty((7, 7)), np.empty((3, 4)), np.empty(3), np.empty((7, 3)),
                      np.empty((7, 3)), np.empty(7), np.empty(3))
         self._out = np.empty((1, 4))
+
+    def _reset(self, q0: np.ndarray) -> None:
+        self._x, self._P = _init_state(self.cfg, q0)
 
     @property
     def quat_wxyz(self) -> np.ndarray:
@@ -415,19 +412,7 @@ class EKFFilter:
         """Current state covariance (7,7)."""
         return self._P.copy()
 
-    def update(self, gyr, acc, mag=None) -> np.ndarray:
-        """Process one sample (rad/s, m/s^2, uT) and return the attitude (4,)."""
-        g = np.asarray(gyr, dtype=float)
-        a = np.asarray(acc, dtype=float)
-        m = np.zeros(3) if (mag is None or not self.use_mag) else np.asarray(mag, dtype=float)
-        if g.shape != (3,) or a.shape != (3,) or m.shape != (3,):
-            raise ConfigError("EKFFilter.update expects three 3-vectors (gyr, acc, mag)")
-        if not self.initialized:
-            if not valid_vec(a) or (self.use_mag and not valid_vec(m)):
-                return self.quat_wxyz  # identity until a usable sample arrives (common.py)
-            q0 = quat_from_acc_mag(a, m) if self.use_mag else quat_from_acc(a)
-            self._x, self._P = _init_state(self.cfg, q0)
-            self.initialized = True
+    def _step(self, g: np.ndarray, a: np.ndarray, m: np.ndarray) -> None:
         if self.use_mag and not self._hE_set and valid_vec(m) and valid_vec(a):
             self._hE[:] = earth_field_ref(a, m)
             self._hE_set = True
@@ -435,7 +420,6 @@ class EKFFilter:
         ekf_step(self._x, self._P, self._hE, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2],
                  self.use_mag and self._hE_set, self.dt, c.gyro_noise**2, c.bias_noise**2, c.acc_noise**2,
                  c.mag_noise**2, *self._buf)
-        return self.quat_wxyz
 
 
 def run_ekf(gyr, acc, mag, rate_hz: float, cfg: EKFConfig | None = None, q0_wxyz=None,
@@ -445,23 +429,12 @@ def run_ekf(gyr, acc, mag, rate_hz: float, cfg: EKFConfig | None = None, q0_wxyz
     Identical, sample for sample, to feeding :class:`EKFFilter` (tested).
     """
     cfg = cfg or EKFConfig()
-    dt = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
-    use_mag = mag is not None
-    gyr = np.ascontiguousarray(gyr, dtype=np.float64)
-    acc = np.ascontiguousarray(acc, dtype=np.float64)
-    magc = np.ascontiguousarray(mag, dtype=np.float64) if use_mag else np.zeros((1, 3))
-    n = gyr.shape[0]
-    out = np.empty((n, 4))
-    bias = np.zeros((n, 3))
-    out[:] = (1.0, 0.0, 0.0, 0.0)
-    if q0_wxyz is not None:
-        k, q0 = 0, as_quat0(q0_wxyz)
-    else:
-        k = first_init_index(acc, magc if use_mag else None)
-        if k < 0:
-            return (out, bias) if return_bias else out
-        q0 = quat_from_acc_mag(acc[k], magc[k]) if use_mag else quat_from_acc(acc[k])
-    x, P = _init_state(cfg, q0)
+    b = batch_start(gyr, acc, mag, rate_hz, q0_wxyz)
+    gyr, acc, magc, use_mag, out, k, dt = b.gyr, b.acc, b.mag, b.use_mag, b.out, b.k, b.dt
+    bias = np.zeros((gyr.shape[0], 3))
+    if k < 0:
+        return (out, bias) if return_bias else out
+    x, P = _init_state(cfg, b.q0)
     hE = _mag_ref(cfg)
     if use_mag and hE is None:
         # the field reference needs a sample with both acc and mag usable: run up to it without mag

@@ -21,17 +21,7 @@ import numpy as np
 from numba import njit
 
 from margnet.core.errors import ConfigError
-from margnet.filters.common import (
-    Q_NWU_TO_ENU,
-    as_quat0,
-    check_gain,
-    first_init_index,
-    nb_finite3,
-    nb_valid3,
-    quat_from_acc,
-    quat_from_acc_mag,
-    valid_vec,
-)
+from margnet.filters.common import Q_NWU_TO_ENU, StreamingFilter, batch_start, check_gain, nb_finite3, nb_valid3
 
 #: Default gain (rad/s), chosen by ``margnet filters tune`` on simulated data (docs/filters.md).
 DEFAULT_BETA = 0.075
@@ -197,7 +187,7 @@ def enu_to_nwu(q_enu: np.ndarray) -> np.ndarray:
     return np.array([s * (w + z), s * (x + y), s * (y - x), s * (z - w)])
 
 
-class GRDFilter:
+class GRDFilter(StreamingFilter):
     """Streaming GRD filter: ``update(gyr, acc, mag) -> quat_wxyz`` (body -> ENU, ``w >= 0``).
 
     Parameters
@@ -211,16 +201,14 @@ class GRDFilter:
         Initial attitude (body -> ENU); default: from the first valid acc/mag sample.
     """
 
+    config_cls = GRDConfig
+
     def __init__(self, rate_hz: float, cfg: GRDConfig | None = None, use_mag: bool = True, q0_wxyz=None):
-        self.cfg = cfg or GRDConfig()
-        self.dt = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
-        self.use_mag = bool(use_mag)
-        self._q = enu_to_nwu(np.array([1.0, 0.0, 0.0, 0.0]))  # outputs the ENU identity until initialised
-        self.initialized = False
-        if q0_wxyz is not None:
-            self._q = enu_to_nwu(as_quat0(q0_wxyz))
-            self.initialized = True
+        super().__init__(rate_hz, cfg, use_mag, q0_wxyz)  # the NWU state outputs the ENU identity until initialised
         self._out = np.empty((1, 4))
+
+    def _reset(self, q0: np.ndarray) -> None:
+        self._q = enu_to_nwu(q0)
 
     @property
     def quat_wxyz(self) -> np.ndarray:
@@ -228,22 +216,9 @@ class GRDFilter:
         _nwu_to_enu_into(self._q, self._out, 0)
         return self._out[0].copy()
 
-    def update(self, gyr, acc, mag=None) -> np.ndarray:
-        """Process one sample (rad/s, m/s^2, uT) and return the attitude (4,)."""
-        g = np.asarray(gyr, dtype=float)
-        a = np.asarray(acc, dtype=float)
-        m = np.zeros(3) if (mag is None or not self.use_mag) else np.asarray(mag, dtype=float)
-        if g.shape != (3,) or a.shape != (3,) or m.shape != (3,):
-            raise ConfigError("GRDFilter.update expects three 3-vectors (gyr, acc, mag)")
-        if not self.initialized:
-            if not valid_vec(a) or (self.use_mag and not valid_vec(m)):
-                return self.quat_wxyz  # identity until a usable sample arrives (common.py)
-            q0 = quat_from_acc_mag(a, m) if self.use_mag else quat_from_acc(a)
-            self._q = enu_to_nwu(q0)
-            self.initialized = True
+    def _step(self, g: np.ndarray, a: np.ndarray, m: np.ndarray) -> None:
         grd_step(self._q, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2], self.use_mag,
                  self.cfg.beta, self.cfg.field_k, self.dt)
-        return self.quat_wxyz
 
 
 def run_grd(gyr, acc, mag, rate_hz: float, cfg: GRDConfig | None = None, q0_wxyz=None) -> np.ndarray:
@@ -253,22 +228,10 @@ def run_grd(gyr, acc, mag, rate_hz: float, cfg: GRDConfig | None = None, q0_wxyz
     like :class:`GRDFilter`.
     """
     cfg = cfg or GRDConfig()
-    dt = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
-    use_mag = mag is not None
-    gyr = np.ascontiguousarray(gyr, dtype=np.float64)
-    acc = np.ascontiguousarray(acc, dtype=np.float64)
-    magc = np.ascontiguousarray(mag, dtype=np.float64) if use_mag else np.zeros((1, 3))
-    n = gyr.shape[0]
-    out = np.empty((n, 4))
-    if q0_wxyz is not None:
-        k, q0 = 0, as_quat0(q0_wxyz)
-    else:
-        k = first_init_index(acc, magc if use_mag else None)
-        if k < 0:
-            out[:] = (1.0, 0.0, 0.0, 0.0)
-            return out
-        q0 = quat_from_acc_mag(acc[k], magc[k]) if use_mag else quat_from_acc(acc[k])
-    out[:k] = (1.0, 0.0, 0.0, 0.0)
-    q = enu_to_nwu(q0)
-    grd_batch(q, gyr[k:], acc[k:], magc[k:] if use_mag else magc, use_mag, float(cfg.beta), cfg.field_k, dt, out[k:])
-    return out
+    b = batch_start(gyr, acc, mag, rate_hz, q0_wxyz)
+    if b.k < 0:
+        return b.out
+    k = b.k
+    grd_batch(enu_to_nwu(b.q0), b.gyr[k:], b.acc[k:], b.mag[k:] if b.use_mag else b.mag, b.use_mag,
+              float(cfg.beta), cfg.field_k, b.dt, b.out[k:])
+    return b.out

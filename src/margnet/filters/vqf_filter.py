@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from margnet.core.errors import ConfigError
-from margnet.filters.common import check_gain
+from margnet.filters.common import check_gain, sample_period_s
 
 
 @dataclass
@@ -73,7 +73,7 @@ def run_vqf(gyr, acc, mag, rate_hz: float, cfg: VQFConfig | None = None) -> np.n
     import vqf
 
     cfg = cfg or VQFConfig()
-    ts = 1.0 / check_gain("rate_hz", rate_hz, positive=True)
+    ts = sample_period_s(rate_hz)
     g, a = _sanitise(gyr), _sanitise(acc)
     m = None if mag is None else _sanitise(mag)
     if cfg.offline:
@@ -93,7 +93,7 @@ class VQFFilter:
         if self.cfg.offline:
             raise ConfigError("vqf.offline is acausal and has no streaming form; use the batch API")
         self.use_mag = bool(use_mag)
-        self._f = vqf.VQF(1.0 / check_gain("rate_hz", rate_hz, positive=True), **self.cfg.params())
+        self._f = vqf.VQF(sample_period_s(rate_hz), **self.cfg.params())
 
     @property
     def quat_wxyz(self) -> np.ndarray:
