@@ -44,13 +44,12 @@ def _say(msg: str) -> None:
 
 
 def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
-    from margnet.core.config import from_dict, to_dict
+    from margnet.core.config import from_dict, read_config_file, to_dict
     from margnet.paper.experiments import ExperimentConfig
-    from margnet.paper.reproduce import load_overrides
 
     data = to_dict(ExperimentConfig())
     if cfg_path:
-        over = load_overrides(cfg_path)
+        over = read_config_file(cfg_path)
         data.update(over.get("experiment", over))
     if repeats is not None:
         data["repeats"] = repeats
@@ -117,11 +116,12 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
 @sweep_options
 def reproduce(scale, out, repeats, seed, database, dataset, experiments, cfg_path, **sw):
     """Database -> dataset -> all experiments -> OUT/report.md, PNG figures and OUT/results.json."""
+    from margnet.core.config import read_config_file
     from margnet.paper import report
-    from margnet.paper.reproduce import headline_markdown, load_overrides, make_config
+    from margnet.paper.reproduce import headline_markdown, make_config
     from margnet.paper.reproduce import reproduce as run
 
-    over = load_overrides(cfg_path) if cfg_path else {}
+    over = read_config_file(cfg_path) if cfg_path else {}
     if repeats is not None:
         over.setdefault("experiment", {})["repeats"] = repeats
     if seed is not None:

@@ -4,8 +4,6 @@
 
 from __future__ import annotations
 
-import json
-import tomllib
 from pathlib import Path
 
 import click
@@ -17,20 +15,9 @@ from margnet.core.errors import ConfigError
 
 def _load_rough_config(path):
     """RoughConfig from a TOML/JSON file: a ``[rough]`` table if there is one, else the top level."""
-    from margnet.core.config import load_config
     from margnet.trajectories.rough import RoughConfig
 
-    if path is None:
-        return RoughConfig()
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-        data = json.loads(raw) if p.suffix.lower() == ".json" else tomllib.loads(raw.decode("utf-8"))
-    except OSError as e:
-        raise ConfigError(f"cannot read config: {e.strerror}", p) from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
-    return load_config(RoughConfig, p, section="rough" if isinstance(data, dict) and "rough" in data else None)
+    return _load_section(RoughConfig, path, "rough")
 
 
 class _DefaultGroup(click.Group):
@@ -120,17 +107,7 @@ def _load_section(cls, path, section: str):
     """``cls`` from a TOML/JSON file: its ``[section]`` table if there is one, else the top level; defaults without."""
     from margnet.core.config import load_config
 
-    if path is None:
-        return cls()
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-        data = json.loads(raw) if p.suffix.lower() == ".json" else tomllib.loads(raw.decode("utf-8"))
-    except OSError as e:
-        raise ConfigError(f"cannot read config: {e.strerror}", p) from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
-    return load_config(cls, p, section=section if isinstance(data, dict) and section in data else None)
+    return cls() if path is None else load_config(cls, path, section=section)
 
 
 def _trial_list(trials: str | None) -> list[str]:

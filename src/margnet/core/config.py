@@ -128,13 +128,26 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     return obj
 
 
-def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
-    """Load ``cls`` from a ``.toml`` or ``.json`` file (optionally one top-level section)."""
+def read_config_file(path: str | Path, what: str = "config") -> dict[str, Any]:
+    """Parse a ``.json`` file (by its suffix) or a TOML file (anything else) into a plain dict.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file is, for the error messages (``"config"``, ``"mapping file"``).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file: unreadable, not valid TOML/JSON, or not a table at the top.
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()
     except OSError as e:
-        raise ConfigError(f"cannot read config: {e.strerror}", p) from None
+        raise ConfigError(f"cannot read {what}: {e.strerror}", p) from None
     try:
         if p.suffix.lower() == ".json":
             data = json.loads(raw)
@@ -142,9 +155,22 @@ def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T
             data = tomllib.loads(raw.decode("utf-8"))
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
-    if section is not None:
-        data = data.get(section, {})
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} must be a table", p)
+    return data
+
+
+def load_config(cls: type[T], path: str | Path, section: str | None = None) -> T:
+    """Load ``cls`` from a ``.toml`` or ``.json`` file.
+
+    With ``section``, the file's ``[section]`` table when it has one, else its top level.
+    """
+    p = Path(path)
+    data = read_config_file(p)
+    where = "config"
+    if section is not None and section in data:
+        data, where = data[section], section
     try:
-        return from_dict(cls, data, where=section or "config")
+        return from_dict(cls, data, where=where)
     except ConfigError as e:
         raise ConfigError(str(e), p) from None

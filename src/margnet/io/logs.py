@@ -18,11 +18,9 @@ level and, optionally, a ``[betaflight]`` table of
 from __future__ import annotations
 
 import dataclasses
-import json
-import tomllib
 from pathlib import Path
 
-from margnet.core.config import from_dict
+from margnet.core.config import from_dict, read_config_file
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.records import MargRecord
 from margnet.io.betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
@@ -34,16 +32,7 @@ _H5 = (".h5", ".hdf5", ".hdf")
 def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
     """Read a mapping file: generic keys at top level, Betaflight options under ``[betaflight]``."""
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as e:
-        raise ConfigError(f"cannot read mapping file: {e.strerror}", p) from None
-    try:
-        data = json.loads(raw) if p.suffix.lower() == ".json" else tomllib.loads(raw.decode("utf-8"))
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
-    if not isinstance(data, dict):
-        raise ConfigError("mapping must be a table", p)
+    data = read_config_file(p, "mapping file")
     bf = data.pop("betaflight", {})
     try:
         return from_dict(LogMapping, data, "mapping"), from_dict(BetaflightConfig, bf, "mapping.betaflight")

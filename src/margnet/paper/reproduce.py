@@ -100,20 +100,6 @@ def make_config(scale: str, overrides: Mapping | None = None) -> ReproduceConfig
     return from_dict(ReproduceConfig, data, "reproduce")
 
 
-def load_overrides(path: str | Path) -> dict:
-    """A TOML or JSON file as a plain dict (keys are checked when merged into the config)."""
-    import tomllib
-
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-        return json.loads(raw) if p.suffix.lower() == ".json" else tomllib.loads(raw.decode())
-    except OSError as e:
-        raise ConfigError(f"cannot read config: {e.strerror}", p) from None
-    except (ValueError, tomllib.TOMLDecodeError) as e:
-        raise ConfigError(f"not valid {p.suffix.lstrip('.') or 'TOML'}: {e}", p) from None
-
-
 # --- one experiment ------------------------------------------------------------------------
 
 
