@@ -23,11 +23,17 @@ T = TypeVar("T")
 
 def to_dict(cfg) -> dict[str, Any]:
     """Plain (JSON-ready) dict of a config dataclass, recursively."""
-    out = dataclasses.asdict(cfg)
-    return json.loads(json.dumps(out, default=_json_default))
+    return json_plain(dataclasses.asdict(cfg))
 
 
-def _json_default(o):
+def json_default(o):
+    """``default=`` for :func:`json.dumps`: numpy arrays -> lists, numpy scalars -> numbers, paths -> str.
+
+    Raises
+    ------
+    TypeError
+        For any other type, naming it.
+    """
     import numpy as np
 
     if isinstance(o, np.ndarray):
@@ -36,7 +42,12 @@ def _json_default(o):
         return o.item()
     if isinstance(o, Path):
         return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    raise TypeError(f"{type(o).__name__} is not JSON-able")
+
+
+def json_plain(obj, allow_nan: bool = True):
+    """``obj`` in plain JSON types (through :func:`json_default`); ``allow_nan=False`` rejects NaN/inf."""
+    return json.loads(json.dumps(obj, default=json_default, allow_nan=allow_nan))
 
 
 def to_json(cfg) -> str:

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from margnet.core.config import json_plain
 from margnet.core.errors import ConfigError, MargnetError
 from margnet.core.provenance import code_version, config_hash, write_json_atomic
 
@@ -117,18 +118,10 @@ class Task:
 
 def _json_ready(obj):
     """Result -> plain JSON types (numpy scalars / arrays allowed), or a TypeError naming the culprit."""
-    import numpy as np
-
-    def default(o):
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, Path):
-            return str(o)
-        raise TypeError(f"task result holds a {type(o).__name__}, which is not JSON-able")
-
-    return json.loads(json.dumps(obj, default=default, allow_nan=False))
+    try:
+        return json_plain(obj, allow_nan=False)
+    except TypeError as e:
+        raise TypeError(f"task result: {e}") from None
 
 
 def _limit_threads() -> None:
