@@ -22,9 +22,9 @@ from margnet.dataset import (
     assign_splits,
     build_dataset,
     file_sha256,
-    process_scenario,
 )
 from margnet.features import channels as ch
+from margnet.features.compute import process_scenario
 from margnet.features.imuf import decimate, imuf
 from margnet.filters import run_filter
 from margnet.io.database import write_database

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from scipy.signal import freqz
 
 from margnet.core.errors import DataError
-from margnet.dataset import DatasetConfig, resampler
+from margnet.dataset import DatasetConfig
+from margnet.features.compute import resampler
 from margnet.io.broad import read_broad
 from margnet.real.optical import (
     OpticalConfig,

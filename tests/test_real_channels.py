@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import quat_angle
 from margnet.core.records import MargRecord
-from margnet.dataset import DatasetConfig, process_scenario, record_channels, resampler
+from margnet.dataset import DatasetConfig
+from margnet.features.compute import process_scenario, record_channels, resampler
 from test_dataset import analytic_scenario
 
 

@@ -249,7 +249,8 @@ def broad_dataset_cmd(data_dir, out, config_path, test_trials, val_trials, seed,
 def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
     """Check the optical true acceleration against R(opt_quat) acc - g per trial (movement phase)."""
     from margnet.core.provenance import code_version, write_json_atomic
-    from margnet.dataset import DatasetConfig, resampler
+    from margnet.dataset import DatasetConfig
+    from margnet.features.compute import resampler
     from margnet.io.broad import list_broad_trials, read_broad
     from margnet.real.broadset import resolve_trials
     from margnet.real.optical import agreement, band_limit, imu_world_acceleration, optical_truth

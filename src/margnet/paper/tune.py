@@ -2,7 +2,7 @@
 
 ``margnet filters tune --db DB`` loads every scenario of a database (``margnet simulate``),
 decimates the noisy sensors exactly as the dataset stage does (:func:`margnet.features.imuf.decimate`
-with the :class:`margnet.dataset.DatasetConfig` defaults, 100 Hz), runs GRD over a grid of
+with the :class:`margnet.features.compute.ChannelConfig` defaults, 100 Hz), runs GRD over a grid of
 ``beta`` and the EKF over a grid of its noise standard deviations, and scores each setting
 by the mean over scenarios of the RMS geodesic error (deg) against the true attitude taken
 at the decimated instants *minus the anti-alias group delay* (so a constant filter delay
@@ -24,10 +24,14 @@ import numpy as np
 from margnet.core import frames
 from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
+from margnet.features.compute import ChannelConfig
+from margnet.features.imuf import block_end_indices, decimate, decimation_factor, group_delay_s
+from margnet.filters import FilterConfig
 from margnet.filters.common import check_gain
 from margnet.filters.ekf import EKFConfig, run_ekf
 from margnet.filters.grd import GRDConfig, run_grd
 from margnet.filters.metrics import orientation_rmse_deg
+from margnet.io.database import open_database
 
 
 @dataclass
@@ -70,11 +74,7 @@ class _Case:
 
 def prepare_cases(db_path: str | Path, cfg: TuneConfig) -> list[_Case]:
     """Decimated sensors and delay-aligned truth of every scenario (see the module doc)."""
-    from margnet.dataset import DatasetConfig
-    from margnet.features.imuf import block_end_indices, decimate, decimation_factor, group_delay_s
-    from margnet.io.database import open_database
-
-    dcfg = DatasetConfig()
+    dcfg = ChannelConfig()
     cases = []
     with open_database(db_path) as db:
         raw = db.rate_hz
@@ -116,8 +116,6 @@ def tune(db_path: str | Path, cfg: TuneConfig | None = None, progress: Callable[
 
     ``progress(stage, done, total)`` is called after each grid point.
     """
-    from margnet.filters import FilterConfig
-
     cfg = cfg or TuneConfig()
     cases = prepare_cases(db_path, cfg)
     report: dict = {"db": str(db_path), "config": to_dict(cfg), "scenarios": [c.name for c in cases],

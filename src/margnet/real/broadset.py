@@ -37,8 +37,9 @@ from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import quat_to_euler
 from margnet.core.provenance import code_version
-from margnet.dataset import FORMAT, SPLITS, DatasetConfig, assign_splits, file_sha256, record_channels, resampler
+from margnet.dataset import FORMAT, SPLITS, DatasetConfig, assign_splits, file_sha256
 from margnet.features import channels as ch
+from margnet.features.compute import record_channels, resampler
 from margnet.io.broad import BroadTrial, list_broad_trials, read_broad
 from margnet.io.h5 import h5_create, put, put_json_attr
 from margnet.real.optical import OpticalConfig, optical_truth

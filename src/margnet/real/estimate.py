@@ -201,7 +201,8 @@ def read_states(path) -> list[tuple[float, np.ndarray, np.ndarray]]:
 
 def _prepare(rec: MargRecord, cfg_rate: float | None, path) -> tuple[MargRecord, dict]:
     """Uniform grid; a rate with no small-fraction ratio to the NN rate is interpolated to whole Hz."""
-    from margnet.dataset import DatasetConfig, resampler
+    from margnet.dataset import DatasetConfig
+    from margnet.features.compute import resampler
     from margnet.trajectories.rough import uniform
 
     info: dict[str, Any] = {"input_rate_hz": float(rec.rate_hz)}

@@ -16,8 +16,9 @@ import numpy as np
 
 from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError, MargnetError, ModelFileError
-from margnet.dataset import DatasetConfig, record_channels
+from margnet.dataset import DatasetConfig
 from margnet.features import channels as ch
+from margnet.features.compute import record_channels
 
 
 def model_dataset_config(est) -> tuple[DatasetConfig, dict[str, Any]]:

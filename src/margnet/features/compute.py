@@ -1,0 +1,399 @@
+"""Dataset channels of a record at the NN rate: rate change, filters, IMUf, truth.
+
+The steps the dataset build applies to every scenario (paper section 2.8, Table 3), as
+functions of one record, so real logs and BROAD trials get the same channels as the
+simulated database:
+
+1. anti-aliased rate change (:class:`Resampler`) of the noisy accelerometer, gyroscope
+   and magnetometer *and of the true external acceleration* (the target), so inputs and
+   target share one filter and one delay; ground-truth position, velocity and orientation
+   are sampled at the output instants;
+2. the orientation filters (EKF, GRD, VQF) on the resampled sensors at the NN rate
+   -> ``EKFe/EKFq/EKFa``, ...; ``ANGe/ANGq`` are the truth;
+3. IMUf from the resampled accelerometer and gyroscope (:func:`margnet.features.imuf.imuf`).
+
+:func:`process_scenario` does this for a database scenario (integer decimation),
+:func:`record_channels` for any uniformly sampled record (integer decimation or polyphase
+resampling, chosen by :func:`resampler`). Settings: :class:`ChannelConfig`. Quaternion
+channels are canonical (``w >= 0``); every output is float64 and finite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Any, Literal
+
+import numpy as np
+from scipy.signal import resample_poly
+
+from margnet.core.errors import ConfigError, DataError, check_finite
+from margnet.core.frames import quat_canonical, quat_to_euler
+from margnet.core.records import MargRecord, Scenario, TruthRecord
+from margnet.features import channels as ch
+from margnet.features.imuf import block_end_indices, decimate, decimation_factor, imuf
+from margnet.filters import FilterConfig, run_filter
+
+#: Filters whose outputs become the ``<NAME>e``, ``<NAME>q``, ``<NAME>a`` channels.
+FILTERS = ("EKF", "GRD", "VQF")
+
+
+@dataclass
+class ChannelConfig:
+    """How the channels are computed at the NN rate (the channel part of a ``DatasetConfig``).
+
+    Attributes
+    ----------
+    rate_hz : float or None
+        NN rate (Hz). ``decimation`` wins when this is None; given both, they must agree.
+    decimation : int or None
+        Integer factor of the raw rate.
+    antialias : {"block", "butter"}
+        Anti-alias filter of an integer decimation (:func:`margnet.features.imuf.decimate`).
+    butter_order : int
+        Butterworth order (``antialias = "butter"``).
+    butter_cutoff : float
+        Butterworth -3 dB frequency, fraction of the output Nyquist frequency.
+    imuf_window : int
+        IMUf moving-average length, samples (paper: 20, i.e. 200 ms at 100 Hz).
+    filters : list of str
+        Orientation filters to run, distinct names from :data:`FILTERS`.
+    filter_config : FilterConfig
+        Their settings (TOML tables ``[filter_config.ekf|grd|vqf]``).
+    """
+
+    rate_hz: float | None = 100.0
+    decimation: int | None = None
+    antialias: Literal["block", "butter"] = "block"
+    butter_order: int = 4
+    butter_cutoff: float = 0.8  # fraction of the output Nyquist frequency
+    imuf_window: int = 20  # samples (paper: 20, i.e. 200 ms at 100 Hz)
+    filters: list[str] = field(default_factory=lambda: list(FILTERS))
+    filter_config: FilterConfig = field(default_factory=FilterConfig)  # [filter_config.ekf|grd|vqf]
+
+    def __post_init__(self):
+        bad = [f for f in self.filters if f not in FILTERS]
+        if bad or len(set(self.filters)) != len(self.filters):
+            raise ValueError(f"filters must be distinct names from {', '.join(FILTERS)}, got {self.filters}")
+        if self.imuf_window < 1:
+            raise ValueError(f"imuf_window must be >= 1, got {self.imuf_window}")
+
+    def factor(self, raw_rate_hz: float) -> int:
+        """Decimation factor for a database sampled at ``raw_rate_hz``."""
+        if self.decimation is not None and self.rate_hz is not None:
+            d = decimation_factor(raw_rate_hz, decimation=self.decimation)
+            if decimation_factor(raw_rate_hz, self.rate_hz) != d:
+                raise ConfigError(f"rate_hz {self.rate_hz:g} and decimation {d} disagree for a "
+                                  f"{raw_rate_hz:g} Hz database")
+            return d
+        return decimation_factor(raw_rate_hz, self.rate_hz, self.decimation)
+
+
+@dataclass
+class Resampler:
+    """How raw samples become NN-rate samples (figures of both filters: docs/real.md, docs/dataset.md).
+
+    ``factor`` set: integer decimation by ``D`` (:func:`margnet.features.imuf.decimate`, the
+    database path); output sample ``j`` sits at raw sample ``(j + 1) D - 1`` (causal, the block end).
+    ``factor`` None: rational polyphase resampling by ``up / down``
+    (:func:`scipy.signal.resample_poly`, Kaiser window beta 8, zero phase, ends extended along
+    the line through the first and last samples); output sample ``j`` sits at
+    ``t0 + j / rate_hz`` (BROAD's 2000/7 Hz to 100 Hz is up 7, down 20).
+
+    Attributes
+    ----------
+    raw_rate_hz, rate_hz : float
+        Input and output rates (Hz).
+    factor : int or None
+        Integer decimation factor; None selects polyphase resampling.
+    up, down : int
+        Polyphase ratio (``factor`` None).
+    antialias, butter_order, butter_cutoff
+        Anti-alias filter of the integer path (as :class:`ChannelConfig`).
+    """
+
+    raw_rate_hz: float
+    rate_hz: float
+    factor: int | None = None
+    up: int = 1
+    down: int = 1
+    antialias: str = "block"
+    butter_order: int = 4
+    butter_cutoff: float = 0.8
+
+    @property
+    def integer(self) -> bool:
+        return self.factor is not None
+
+    def n_out(self, n: int) -> int:
+        """Output samples for ``n`` raw samples (none past the last raw instant)."""
+        if self.integer:
+            return n // self.factor
+        return (n - 1) * self.up // self.down + 1
+
+    def times(self, t_s: np.ndarray) -> np.ndarray:
+        """Instants (s) of the output samples for raw times ``t_s`` (uniform)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        if self.integer:
+            return t[block_end_indices(t.shape[0], self.factor)]
+        return t[0] + np.arange(self.n_out(t.shape[0])) / self.rate_hz
+
+    def apply(self, x) -> np.ndarray:
+        """Anti-aliased rate change of ``x`` (N, ...) along axis 0 (rates: m/s^2, rad/s, ... alike)."""
+        if self.integer:
+            return decimate(x, self.factor, self.antialias, self.butter_order, self.butter_cutoff)
+        a = np.asarray(x, dtype=np.float64)
+        check_finite("signal to resample", a)
+        # beta 8, not scipy's 5: flatter polyphase branch gains (docs/real.md)
+        y = resample_poly(a, self.up, self.down, axis=0, window=("kaiser", 8.0), padtype="line")
+        return np.ascontiguousarray(y[: self.n_out(a.shape[0])])
+
+    def sample(self, x) -> np.ndarray:
+        """States (position, velocity) at the output instants: sampled (integer) or resampled (rational)."""
+        a = np.asarray(x, dtype=np.float64)
+        if self.integer:
+            return a[block_end_indices(a.shape[0], self.factor)]
+        return self.apply(a)
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-ready description stored with outputs."""
+        if self.integer:
+            return {"method": f"decimate/{self.antialias}", "factor": int(self.factor),
+                    "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
+        return {"method": "resample_poly", "up": self.up, "down": self.down, "window": "kaiser 8.0",
+                "padtype": "line", "raw_rate_hz": self.raw_rate_hz, "rate_hz": self.rate_hz}
+
+
+def resampler(raw_rate_hz: float, cfg: ChannelConfig | None = None, max_denominator: int = 1000) -> Resampler:
+    """The :class:`Resampler` taking ``raw_rate_hz`` to the NN rate of ``cfg``.
+
+    An integer ratio (within 0.1 %, :meth:`ChannelConfig.factor`) uses the database's decimation
+    with ``cfg.antialias``, so a 1 kHz log gets exactly the channels of a simulated database;
+    otherwise ``rate_hz / raw_rate_hz`` must be a fraction ``up / down`` with ``down <=
+    max_denominator`` to 1e-9 relative (2000/7 Hz -> 100 Hz is 7/20).
+
+    Raises
+    ------
+    ConfigError
+        When neither holds (resample the log to a uniform rate first, e.g. :func:`margnet.trajectories.rough.uniform`).
+    """
+    cfg = cfg or ChannelConfig()
+    raw = float(raw_rate_hz)
+    if not (np.isfinite(raw) and raw > 0):
+        raise ConfigError(f"raw rate must be positive, got {raw_rate_hz!r}")
+    common = {"antialias": cfg.antialias, "butter_order": cfg.butter_order, "butter_cutoff": cfg.butter_cutoff}
+    try:
+        d = cfg.factor(raw)
+        return Resampler(raw, raw / d, factor=d, **common)
+    except ConfigError:
+        if cfg.rate_hz is None:
+            raise
+    rate = float(cfg.rate_hz)
+    if rate > raw * (1 + 1e-9):
+        raise ConfigError(f"NN rate {rate:g} Hz is above the raw rate {raw:g} Hz")
+    fr = Fraction(rate / raw).limit_denominator(max_denominator)
+    if fr.numerator == 0 or abs(fr.numerator / fr.denominator * raw - rate) > 1e-9 * rate:
+        raise ConfigError(f"{rate:g} Hz / {raw:.8g} Hz is not a ratio of small integers (resample the log to a "
+                          f"uniform rate such as {rate * round(raw / rate):g} Hz first)")
+    return Resampler(raw, rate, factor=None, up=fr.numerator, down=fr.denominator, **common)
+
+
+def _check_time(t: np.ndarray, rate_hz: float, where: str, path) -> None:
+    """Raise DataError unless ``t`` (s) is finite, increasing and uniform at ``rate_hz`` (1 % of a step)."""
+    check_finite(f"{where} t_s", t, path)
+    dt = np.diff(t)
+    if (dt <= 0).any():
+        k = int(np.argmax(dt <= 0))
+        raise DataError(f"{where}: time is not strictly increasing at sample {k + 1}", path)
+    # a gap or a wrong rate breaks the fixed-rate filters and the decimation
+    tol = 0.01 / rate_hz
+    off = np.abs(dt - 1.0 / rate_hz) > tol
+    if off.any():
+        k = int(np.argmax(off))
+        raise DataError(f"{where}: sample spacing {dt[k]:.6g} s at sample {k + 1} does not match "
+                        f"{rate_hz:g} Hz (gap or wrong rate)", path)
+
+
+def _sensor_channels(rs: Resampler, t: np.ndarray, acc, gyr, mag, cfg: ChannelConfig, filters, source: str):
+    """``t_s``, ``Acc``, ``Gyr``, ``Mag`` (when given), ``IMUf`` and the filters' channels at the NN rate."""
+    acc, gyr = rs.apply(acc), rs.apply(gyr)
+    mag = None if mag is None else rs.apply(mag)
+    out: dict[str, np.ndarray] = {"t_s": rs.times(t), "Acc": acc, "Gyr": gyr}
+    if mag is not None:
+        out["Mag"] = mag
+    out["IMUf"] = imuf(acc, gyr, rs.rate_hz, cfg.imuf_window)
+    if filters:
+        marg = MargRecord(t_s=out["t_s"], acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rs.rate_hz, source=source)
+        for name in filters:
+            rec = run_filter(name, marg, cfg.filter_config)
+            out[f"{name}q"] = quat_canonical(rec.quat_wxyz)
+            out[f"{name}e"] = np.asarray(rec.euler_rad, dtype=np.float64)
+            out[f"{name}a"] = np.asarray(rec.acc_ext_mps2, dtype=np.float64)
+    return out
+
+
+def _truth_channels(rs: Resampler, tr) -> dict[str, np.ndarray]:
+    """``target`` (resampled like the sensors), ``pos_m``, ``vel_mps``, ``quat_wxyz``, ``ANGq``, ``ANGe``."""
+    out = {"target": rs.apply(tr.acc_mps2), "pos_m": rs.sample(tr.pos_m), "vel_mps": rs.sample(tr.vel_mps)}
+    q = np.asarray(tr.quat_wxyz, dtype=np.float64)
+    if not rs.integer:
+        # resample a sign-continuous quaternion sequence, then renormalise
+        q = _sign_continuous(q)
+    q_true = quat_canonical(rs.sample(q))
+    out["quat_wxyz"] = q_true
+    out["ANGq"] = q_true
+    out["ANGe"] = quat_to_euler(q_true)
+    return out
+
+
+def _sign_continuous(q: np.ndarray) -> np.ndarray:
+    """``q`` with signs flipped so consecutive quaternions have a non-negative dot product."""
+    flip = np.concatenate([[1.0], np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)])
+    return q * np.cumprod(flip)[:, None]
+
+
+def _finish(out: dict[str, np.ndarray], m: int, where: str, path) -> dict[str, np.ndarray]:
+    """``out`` as contiguous float64 arrays; DataError unless each has ``m`` finite samples."""
+    for k, v in out.items():
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        out[k] = v
+        if v.shape[0] != m:
+            raise DataError(f"{where}: {k} has {v.shape[0]} samples, expected {m}", path)
+        # a filter that diverges must not slip NaN into the network's inputs
+        check_finite(f"{where} {k}", v, path)
+    return out
+
+
+def needed_filters(tokens) -> list[str]:
+    """Filters (of :data:`FILTERS`) whose channels appear among ``tokens``, in :data:`FILTERS` order."""
+    toks = set(tokens)
+    return [f for f in FILTERS if any(f"{f}{s}" in toks for s in "eqa")]
+
+
+def process_scenario(scn: Scenario, factor: int, cfg: ChannelConfig, raw_rate_hz: float,
+                     path=None) -> dict[str, np.ndarray]:
+    """All channel arrays of one database scenario at the NN rate, by integer decimation.
+
+    Parameters
+    ----------
+    scn : Scenario
+        Truth and noisy sensors at ``raw_rate_hz`` (SI, body FLU / world ENU).
+    factor : int
+        Decimation factor ``D`` (NN rate ``raw_rate_hz / D``).
+    cfg : ChannelConfig (or a DatasetConfig)
+        Anti-alias filter, IMUf window, filters and their settings.
+    raw_rate_hz : float
+        Database rate (Hz).
+    path : str or Path, optional
+        File named in error messages.
+
+    Returns
+    -------
+    dict
+        One float64 (M, k) array per token, plus ``t_s`` (s), ``target`` (m/s^2, world ENU),
+        ``pos_m``, ``vel_mps``, ``quat_wxyz``; ``M = N // D``.
+
+    Raises
+    ------
+    DataError
+        Non-finite values, missing magnetometer, irregular time, or a scenario too
+        short for one decimated sample (messages name the scenario and ``path``).
+    """
+    where = f"scenario {scn.name!r}"
+    tr, mg = scn.truth, scn.marg
+    t = np.asarray(mg.t_s, dtype=np.float64)
+    n = t.shape[0]
+    if mg.mag_uT is None:
+        raise DataError(f"{where} has no magnetometer (the Mag channel and the 9-axis filters need one)", path)
+    if n // factor < 2:
+        raise DataError(f"{where} has {n} samples, too short for decimation by {factor}", path)
+    _check_time(t, raw_rate_hz, where, path)
+    raw = {
+        "acc": mg.acc_mps2, "gyr": mg.gyr_rads, "mag": mg.mag_uT, "truth acc": tr.acc_mps2,
+        "truth pos": tr.pos_m, "truth vel": tr.vel_mps,
+    }
+    for k, v in raw.items():
+        if np.shape(v) != (n, 3):
+            raise DataError(f"{where}: {k} has shape {np.shape(v)}, expected ({n}, 3)", path)
+        check_finite(f"{where} {k}", v, path)
+    if np.shape(tr.quat_wxyz) != (n, 4):
+        raise DataError(f"{where}: truth quat has shape {np.shape(tr.quat_wxyz)}, expected ({n}, 4)", path)
+    check_finite(f"{where} truth quat", tr.quat_wxyz, path)
+
+    rs = Resampler(raw_rate_hz, raw_rate_hz / factor, factor=factor, antialias=cfg.antialias,
+                   butter_order=cfg.butter_order, butter_cutoff=cfg.butter_cutoff)
+    out: dict[str, np.ndarray] = _sensor_channels(rs, t, mg.acc_mps2, mg.gyr_rads, mg.mag_uT, cfg, cfg.filters,
+                                                  f"{scn.name} decimated by {factor}")
+    out.update(_truth_channels(rs, tr))
+    return _finish(out, rs.n_out(n), where, path)
+
+
+def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: TruthRecord | None = None,
+                    tokens=None, path=None, where: str = "log") -> dict[str, np.ndarray]:
+    """Dataset channels of any uniformly sampled record at the NN rate of ``cfg`` (real logs, BROAD).
+
+    The same steps as :func:`process_scenario` (anti-alias rate change of every sensor channel and
+    of the true acceleration, filters at the NN rate, IMUf), with :func:`resampler` choosing integer
+    decimation or polyphase resampling from ``marg.rate_hz``.
+
+    Parameters
+    ----------
+    marg : MargRecord
+        Uniform samples (SI, body FLU); ``mag_uT`` may be None when no token needs it.
+    cfg : ChannelConfig (or a DatasetConfig)
+        NN rate, anti-alias, IMUf window, filter settings (a model's dataset config).
+    truth : TruthRecord, optional
+        Ground truth at the raw instants -> ``target``, ``pos_m``, ``vel_mps``, ``quat_wxyz``, ``ANG*``.
+    tokens : iterable of str, optional
+        Channel tokens wanted (e.g. ``channels.parse(model.spec)``); None: every token the record allows
+        (the filters listed in ``cfg.filters``, all of them only with a magnetometer).
+
+    Returns
+    -------
+    dict
+        ``t_s`` (s) and one (M, k) float64 array per computed token (plus truth keys).
+
+    Raises
+    ------
+    DataError
+        Irregular time, non-finite values, a record too short, or a token needing the
+        magnetometer when the record has none (message names ``path`` and ``mag``).
+    """
+    cfg = cfg or ChannelConfig()
+    t = np.asarray(marg.t_s, dtype=np.float64)
+    n = t.shape[0]
+    rs = resampler(marg.rate_hz, cfg)
+    if rs.n_out(n) < 2:
+        raise DataError(f"{where} has {n} samples, too short for the {rs.rate_hz:g} Hz NN rate", path)
+    _check_time(t, float(marg.rate_hz), where, path)
+    for k, v in (("acc", marg.acc_mps2), ("gyr", marg.gyr_rads), ("mag", marg.mag_uT)):
+        if v is None:
+            continue
+        if np.shape(v) != (n, 3):
+            raise DataError(f"{where}: {k} has shape {np.shape(v)}, expected ({n}, 3)", path)
+        check_finite(f"{where} {k}", v, path)
+    if tokens is None:
+        filters = list(cfg.filters) if marg.mag_uT is not None else []
+    else:
+        tokens = list(tokens)
+        bad = [x for x in tokens if x not in ch.TOKENS]
+        if bad:
+            raise ConfigError(f"unknown channel token {bad[0]!r} (valid: {' '.join(ch.TOKENS)})")
+        filters = needed_filters(tokens)
+        if marg.mag_uT is None:
+            need = [x for x in tokens if x == "Mag" or x[:3] in filters]
+            if need:
+                raise DataError(f"missing channel 'mag': {need[0]} needs a magnetometer, the log has none", path)
+        if truth is None and any(x.startswith("ANG") for x in tokens):
+            raise DataError("channels ANGe / ANGq need the true orientation, which a log does not have", path)
+    out = _sensor_channels(rs, t, marg.acc_mps2, marg.gyr_rads, marg.mag_uT, cfg, filters,
+                           f"{marg.source or where} at {rs.rate_hz:g} Hz")
+    if truth is not None:
+        for k in ("acc_mps2", "pos_m", "vel_mps"):
+            a = getattr(truth, k)
+            if np.shape(a) != (n, 3):
+                raise DataError(f"{where}: truth {k} has shape {np.shape(a)}, expected ({n}, 3)", path)
+            check_finite(f"{where} truth {k}", a, path)
+        check_finite(f"{where} truth quat", truth.quat_wxyz, path)
+        out.update(_truth_channels(rs, truth))
+    return _finish(out, rs.n_out(n), where, path)
