@@ -50,11 +50,6 @@ def json_plain(obj, allow_nan: bool = True):
     return json.loads(json.dumps(obj, default=json_default, allow_nan=allow_nan))
 
 
-def to_json(cfg) -> str:
-    """Canonical JSON (sorted keys) of a config; stable across runs."""
-    return json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":"))
-
-
 def _coerce(value, tp, where: str):
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)

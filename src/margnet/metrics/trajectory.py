@@ -189,11 +189,6 @@ def ape(pos_ref, pos_est, *, align: Alignment = "none", quat_ref=None, quat_est=
     return PoseError(f"APE translation ({align} alignment)", "m", err, error_statistics(err), alignment=al)
 
 
-def ate(pos_ref, pos_est, *, align: Alignment = "se3") -> PoseError:
-    """Absolute trajectory error: APE translation after SE(3) Umeyama alignment (``stats["rmse"]``)."""
-    return ape(pos_ref, pos_est, align=align)
-
-
 def rpe_pairs(n: int, delta: int, all_pairs: bool = False) -> np.ndarray:
     """evo's index pairs ``delta`` frames apart: consecutive (``0, delta, 2 delta, ...``) or all."""
     if delta < 1:
