@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "train": ("margnet.cli.train", "train", "Train a CFNN1 / CFNN2 / FTDNN network (LM or fast trainer)."),
     "predict": ("margnet.cli.train", "predict", "Run a trained model on a dataset and report r."),
     "info": ("margnet.cli.train", "info", "Describe a model file."),
+    "evaluate": ("margnet.cli.evaluate", "evaluate", "A model and the filters side by side: r and position error."),
     "experiment": ("margnet.cli.experiment", "experiment", "Run one of the paper's experiments (tables, figures)."),
     "reproduce": ("margnet.cli.experiment", "reproduce", "Database -> dataset -> all experiments -> report."),
     "rough": ("margnet.cli.real", "rough", "Rough pose estimation of a real log (paper 2.2)."),
