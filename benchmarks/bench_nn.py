@@ -12,7 +12,7 @@ Prints, all measured in this run:
    and of a torch float32 forward pass, same weights.
 
 Data: ``--dataset PATH`` (a margnet dataset, ``--inputs`` spec) or, by default, the
-realistic synthetic task of :mod:`margnet.nn.synthetic` at the paper's sizes.
+realistic synthetic task of ``tests/_nn_synth.py`` at the paper's sizes.
 
     .venv/bin/python benchmarks/bench_nn.py                      # synthetic, defaults
     .venv/bin/python benchmarks/bench_nn.py --dataset ds.h5 --lm-max-time 3600 --json bench.json
@@ -21,7 +21,9 @@ realistic synthetic task of :mod:`margnet.nn.synthetic` at the paper's sizes.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -32,10 +34,12 @@ def load_data(args):
 
         ds = Dataset.open(args.dataset)
         return {s: ds.arrays(args.inputs, s) for s in ("train", "validation", "test")}, f"dataset {args.dataset}"
-    from margnet.nn.synthetic import make_task
+    # the synthetic task is a test helper (tests/_nn_synth.py), not part of the package
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from _nn_synth import make_task
 
     task = make_task(n_scenarios=args.scenarios, samples=500, seed=args.seed)
-    return {s: task.arrays(s) for s in ("train", "validation", "test")}, "synthetic task (margnet.nn.synthetic)"
+    return {s: task.arrays(s) for s in ("train", "validation", "test")}, "synthetic task (tests/_nn_synth.py)"
 
 
 def r_all(Y, P) -> float:

@@ -8,19 +8,19 @@ import shutil
 import numpy as np
 import pytest
 
+from _nn_synth import COLUMNS, SPEC, make_task
 from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, process_scenario
 from margnet.export.chain import ChainSettings, check_scenario
 from margnet.features import channels as ch
 from margnet.nn import Estimator, MinMax, Network, architecture, initialize
 from margnet.nn.models import delay_embed
-from margnet.nn.synthetic import COLUMNS, SPEC, make_task
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed: the C export cannot be built")
 
 
 def task_model(arch: str = "cfnn2", hidden: int = 34, seed: int = 0, const_col: int | None = None) -> Estimator:
-    """A network (random Nguyen-Widrow weights) scaled on the synthetic 16-channel task of margnet.nn.synthetic.
+    """A network (random Nguyen-Widrow weights) scaled on the synthetic 16-channel task of tests/_nn_synth.py.
 
     ``const_col`` makes one input column constant in training, so removeconstantrows drops it.
     """

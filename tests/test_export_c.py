@@ -170,7 +170,7 @@ def test_c_network_matches_python(tmp_path, arch, hidden, const_col, rng):
     ref = m.test_out
     assert np.max(np.abs(got - ref)) / np.max(np.abs(ref)) <= 1e-5
     # real inputs of the task, through Estimator.predict (the fused float64 route)
-    from margnet.nn.synthetic import make_task
+    from _nn_synth import make_task
 
     X, _, seg = make_task(n_scenarios=3, samples=100, seed=5).arrays("test")
     X = X.astype(np.float32).astype(np.float64)

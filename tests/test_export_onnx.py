@@ -10,11 +10,11 @@ import onnxruntime as ort
 import pytest
 
 from _export_models import task_model
+from _nn_synth import make_task
 from margnet.cli import main
 from margnet.export import c_model as xc
 from margnet.export import onnx as xo
 from margnet.nn.models import delay_embed
-from margnet.nn.synthetic import make_task
 
 CASES = [("cfnn2", 34, None), ("cfnn1", 18, 7), ("ftdnn", 10, None)]
 

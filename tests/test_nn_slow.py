@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _nn_synth import COLUMNS, SPEC, make_task
 from margnet.nn import FastConfig, TrainConfig, evaluate, fit
-from margnet.nn.synthetic import COLUMNS, SPEC, make_task
 
 pytestmark = pytest.mark.slow
 

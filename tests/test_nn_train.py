@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _nn_synth import COLUMNS, SPEC, make_task
 from margnet.core.errors import ConfigError, DataError
 from margnet.metrics.correlation import r_xyza
 from margnet.nn import Estimator, FastConfig, LMConfig, TrainConfig, evaluate, fit
-from margnet.nn.synthetic import COLUMNS, SPEC, make_task
 
 
 class Task:

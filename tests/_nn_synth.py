@@ -7,6 +7,8 @@ before (or without) a simulated database: the target ``a`` (world ENU, m/s^2) ha
 recovered from a body-frame specific force rotated by an orientation estimate whose tilt
 error is itself driven by ``a`` (as a gradient-descent filter's is), plus noise. The map
 is therefore nonlinear, partly predictable from the inputs and never exact (r < 1).
+
+Test and benchmark helper (``from _nn_synth import make_task``); not part of the package.
 """
 
 from __future__ import annotations
