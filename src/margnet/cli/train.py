@@ -45,92 +45,55 @@ def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, 
     writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
     "epochs", "stopped"}`` (with --repeats N: "r" is the mean, plus "r_sd", "seeds", "runs").
     """
-    import dataclasses
-
-    import numpy as np
-
     from margnet.core.config import load_config
-    from margnet.core.errors import ConfigError
     from margnet.core.provenance import write_json_atomic
-    from margnet.dataset import Dataset, file_sha256
+    from margnet.dataset import Dataset
     from margnet.features import channels as ch
-    from margnet.nn import TrainConfig, evaluate, fit
+    from margnet.nn import TrainConfig, configure, train_repeats
 
     cfg = load_config(TrainConfig, config_path) if config_path else TrainConfig()
-    top = {k: v for k, v in (("arch", arch), ("hidden", hidden), ("trainer", trainer), ("init", init)) if v is not None}
+    changes = {k: v for k, v in (("arch", arch), ("hidden", hidden), ("trainer", trainer), ("init", init),
+                                 ("device", device), ("epochs", max_epochs), ("max_time_s", max_time))
+               if v is not None}
     if no_scaling:
-        top.update(scaling=False, remove_constant=False)
-    try:
-        cfg = dataclasses.replace(cfg, **top)
-        sub = {}
-        if max_epochs is not None:
-            sub["epochs"] = max_epochs
-        if max_time is not None:
-            sub["max_time_s"] = max_time
-        if device is not None:
-            cfg = dataclasses.replace(cfg, lm=dataclasses.replace(cfg.lm, device=device),
-                                      fast=dataclasses.replace(cfg.fast, device=device))
-        if sub:
-            name = cfg.trainer
-            cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **sub)})
-    except (TypeError, ValueError) as e:
-        raise ConfigError(str(e)) from None
-    columns = ch.columns(spec)
+        changes.update(scaling=False, remove_constant=False)
+    cfg = configure(cfg, **changes)
+    ch.columns(spec)  # a bad spec fails before the dataset is read
     ds = Dataset.open(dataset_path)
-    data = {s: ds.arrays(spec, s) for s in SPLITS}
-    source = {"path": str(ds.path), "sha256": file_sha256(ds.path),
-              "source_db_sha256": ds.attrs.get("source_db_sha256"),
-              "samples": {s: int(data[s][0].shape[0]) for s in SPLITS},
-              # the settings that shape the channels, so `estimate`/`validate` can recompute them
-              # even when the dataset file has moved
-              "rate_hz": ds.rate_hz, "config": ds.config}
+    data = {s: ds.table(spec, s) for s in SPLITS}
     limit = getattr(cfg, cfg.trainer).epochs
-    runs, best = [], None
     with progress(disable=quiet) as bar:
-        for k in range(repeats):
-            s = seed + k
+
+        def make_callback(s):
             task = bar.add_task(f"{cfg.arch.upper()}H{cfg.hidden} {cfg.trainer} seed {s}", total=limit, info="")
 
-            def step(rec, task=task):
+            def step(rec):
                 info = f"train MSE {rec['perf']:.4g}  val MSE {rec['vperf']:.4g}"
                 if "val_r" in rec:
                     info += f"  val r {rec['val_r']:.4f}"
                 bar.update(task, completed=rec["epoch"], info=info)
 
-            est, res = fit(data["train"], data["validation"], cfg, seed=s, spec=spec, columns=columns,
-                           callback=step, dataset=source)
-            r = evaluate(est, data)
-            est.meta["metrics"] = {"r": r}
-            run = {"r": r, "parameters": est.n_params, "flops_per_sample": est.flops, "wall_s": res.wall_s,
-                   "epochs": res.epochs, "stopped": res.stopped, "seed": s}
-            runs.append(run)
-            console.print(f"seed {s}: test r(A) {r['test']['A']:.4f}, {res.epochs} epochs ({res.stopped}), "
-                          f"{res.wall_s:.1f} s")
-            if best is None or r["validation"]["A"] > best[1]["r"]["validation"]["A"]:
-                best = (est, run)
-    est, chosen = best
+            return step
+
+        def on_run(run):
+            console.print(f"seed {run.seed}: test r(A) {run.r['test']['A']:.4f}, {run.epochs} epochs ({run.stopped}), "
+                          f"{run.wall_s:.1f} s")
+
+        runs = train_repeats(data["train"], data["validation"], cfg, test=data["test"], seed=seed, repeats=repeats,
+                             make_callback=make_callback, on_run=on_run)
+    est, chosen = runs.model, runs.best
     est.save(out)
+    mean, sd = runs.mean, runs.sd
     for split in SPLITS:
-        vals = {ax: [r["r"][split][ax] for r in runs] for ax in ("X", "Y", "Z", "A")}
         if repeats == 1:
-            click.echo(f"r {split:<10} {_fmt_r(runs[0]['r'][split])}")
+            click.echo(f"r {split:<10} {_fmt_r(chosen.r[split])}")
         else:
             click.echo(f"r {split:<10} " + "  ".join(
-                f"{ax} {np.mean(v):.4f}+-{np.std(v, ddof=1):.4f}" for ax, v in vals.items()))
-    click.echo(f"wrote {out}: {est.arch.label} on {spec}, {chosen['epochs']} epochs ({chosen['stopped']}), "
-               f"{chosen['wall_s']:.1f} s; flops_per_sample {est.flops}; parameters {est.n_params}")
+                f"{ax} {mean[split][ax]:.4f}+-{sd[split][ax]:.4f}" for ax in ("X", "Y", "Z", "A")))
+    click.echo(f"wrote {out}: {est.arch.label} on {spec}, {chosen.epochs} epochs ({chosen.stopped}), "
+               f"{chosen.wall_s:.1f} s; flops_per_sample {est.flops}; parameters {est.n_params}")
     if json_path:
-        if repeats == 1:
-            summary = {k: chosen[k] for k in ("r", "parameters", "flops_per_sample", "wall_s", "epochs", "stopped")}
-        else:
-            mean = {sp: {ax: float(np.mean([r["r"][sp][ax] for r in runs])) for ax in ("X", "Y", "Z", "A")}
-                    for sp in SPLITS}
-            sd = {sp: {ax: float(np.std([r["r"][sp][ax] for r in runs], ddof=1)) for ax in ("X", "Y", "Z", "A")}
-                  for sp in SPLITS}
-            summary = {"r": mean, "parameters": chosen["parameters"], "flops_per_sample": chosen["flops_per_sample"],
-                       "wall_s": float(np.mean([r["wall_s"] for r in runs])), "epochs": chosen["epochs"],
-                       "stopped": chosen["stopped"], "r_sd": sd, "seeds": [r["seed"] for r in runs], "runs": runs}
-        write_json_atomic(json_path, summary)
+        write_json_atomic(json_path, runs.summary())
 
 
 @click.command("predict")

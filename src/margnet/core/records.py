@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from margnet.core.errors import DataError
+
 
 @dataclass
 class Trajectory:
@@ -99,3 +101,114 @@ class Scenario:
     truth: TruthRecord
     marg: MargRecord
     meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DatasetSource:
+    """Where a :class:`ChannelTable` came from; stored with a trained model as ``meta["dataset"]``.
+
+    Attributes
+    ----------
+    path : dataset file (None for tables built from arrays or records)
+    sha256 : hex SHA-256 of the dataset file's bytes
+    source_db_sha256 : SHA-256 of the database the dataset was built from
+    rate_hz : NN sampling rate, Hz
+    config : the dataset's build config (``DatasetConfig`` as a dict), so ``estimate`` and
+        ``validate`` recompute the same channels without the dataset file
+    samples : samples per split of the whole dataset (``train``, ``validation``, ``test``)
+    """
+
+    path: str | None = None
+    sha256: str | None = None
+    source_db_sha256: str | None = None
+    rate_hz: float | None = None
+    config: dict[str, Any] | None = None
+    samples: dict[str, int] = field(default_factory=dict)
+
+    def to_meta(self) -> dict[str, Any]:
+        """The JSON-ready ``dataset`` entry of a model file."""
+        return {"path": self.path, "sha256": self.sha256, "source_db_sha256": self.source_db_sha256,
+                "samples": dict(self.samples), "rate_hz": self.rate_hz, "config": self.config}
+
+
+@dataclass
+class ChannelTable:
+    """Network inputs and targets of one split, as handed to the network (dataset -> nn).
+
+    Unpacks as ``X, Y, seg = table``, so it goes wherever an ``(X, Y, seg)`` tuple does.
+
+    Attributes
+    ----------
+    X : (N, d) raw inputs, one column per entry of ``columns``
+    Y : (N, 3) target: true external acceleration, m/s^2, world ENU (gravity excluded)
+    seg : (N,) int scenario index (position in ``scenarios``); samples in time order inside
+        a scenario, scenarios in split order
+    columns : column names (``margnet.features.channels.columns(spec)``)
+    units : unit of each column (``"m/s2"``, ``"rad/s"``, ``"uT"``, ``"rad"``, ``"1"``, ...)
+    spec : channel spec of the columns (e.g. ``"AccGyrMagGRDeIMUf"``), None if unknown
+    rate_hz : sampling rate of the rows, Hz (None if unknown)
+    split : split name (``"train"``, ``"validation"``, ``"test"``, ``"all"``, or ``""``)
+    scenarios : scenario names, in ``seg`` order
+    source : provenance (dataset file, hashes, rate, build config), None if unknown
+    """
+
+    X: np.ndarray
+    Y: np.ndarray
+    seg: np.ndarray
+    columns: list[str]
+    units: list[str]
+    spec: str | None = None
+    rate_hz: float | None = None
+    split: str = ""
+    scenarios: list[str] = field(default_factory=list)
+    source: DatasetSource | None = None
+
+    def __post_init__(self):
+        xs, ys, ss = np.shape(self.X), np.shape(self.Y), np.shape(self.seg)
+        if len(xs) != 2 or len(ys) != 2 or ys[0] != xs[0] or ss != xs[:1]:
+            raise DataError(f"channel table: X {xs}, Y {ys}, seg {ss} do not describe (N, d), (N, 3), (N,)")
+        if len(self.columns) != xs[1] or len(self.units) != xs[1]:
+            raise DataError(f"channel table: {len(self.columns)} columns / {len(self.units)} units "
+                            f"for {xs[1]} inputs")
+
+    @property
+    def n(self) -> int:
+        return int(self.X.shape[0])
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(X, Y, seg)``."""
+        return self.X, self.Y, self.seg
+
+    def __iter__(self):
+        return iter((self.X, self.Y, self.seg))
+
+
+@dataclass
+class EstimateRecord:
+    """A trained model's estimate on one record (real -> user): what ``margnet estimate`` writes.
+
+    Attributes
+    ----------
+    t_s : (M,) s from the first NN-rate sample
+    acc_mps2 : (M, 3) external acceleration, world ENU, gravity removed (the network output)
+    vel_mps : (M, 3) velocity, world ENU, by double integration over windows
+    pos_m : (M, 3) position, world ENU
+    quat_wxyz : (M, 4) orientation body -> world ENU of the filter named in ``meta["attitude"]``
+    window : (M,) integration window of each sample (-1 at rest)
+    rest : (M,) bool, zero-velocity samples
+    meta : JSON-ready description (model, spec, rate, config, resets, ...)
+    """
+
+    t_s: np.ndarray
+    acc_mps2: np.ndarray
+    vel_mps: np.ndarray
+    pos_m: np.ndarray
+    quat_wxyz: np.ndarray
+    window: np.ndarray
+    rest: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict (arrays not copied)."""
+        return {"t_s": self.t_s, "acc_mps2": self.acc_mps2, "vel_mps": self.vel_mps, "pos_m": self.pos_m,
+                "quat_wxyz": self.quat_wxyz, "window": self.window, "rest": self.rest, "meta": self.meta}

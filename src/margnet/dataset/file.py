@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from margnet.core.errors import ConfigError, DataError
+from margnet.core.records import ChannelTable, DatasetSource
 from margnet.dataset.splits import SPLITS
 from margnet.features import channels as ch
 from margnet.io.h5 import get_json_attr, h5_open
@@ -164,6 +165,18 @@ class Dataset:
                 seg[row:row + m] = i
                 row += m
         return X, Y, seg
+
+    def table(self, spec: str, split: str | Sequence[str] = "train") -> ChannelTable:
+        """:meth:`arrays` as a :class:`~margnet.core.records.ChannelTable` (columns, units, rate, provenance)."""
+        from margnet.dataset.table import channel_table
+
+        return channel_table(self, spec, split)
+
+    def provenance(self) -> DatasetSource:
+        """:class:`~margnet.core.records.DatasetSource` of this file (path, sha256, rate, config, samples)."""
+        from margnet.dataset.table import dataset_source
+
+        return dataset_source(self)
 
     def __repr__(self) -> str:
         sizes = ", ".join(f"{s}={self.n_samples(s)}" for s in SPLITS)

@@ -2,9 +2,12 @@
 
 Public API::
 
-    from margnet.nn import Estimator, TrainConfig, fit
+    from margnet.nn import Estimator, TrainConfig, fit, train, train_repeats
     est, result = fit((X, Y, seg), (Xv, Yv, segv), TrainConfig(arch="cfnn2", hidden=34), seed=0)
     est.save("model.safetensors"); Estimator.load("model.safetensors").predict(X, seg)
+    run = train(ds.table(spec, "train"), ds.table(spec, "validation"), test=ds.table(spec, "test"))
+    run.r["test"]["A"]; run.model                      # TrainingRun
+    best = train_repeats(tr, va, repeats=5)            # RepeatedRuns: best, runs, mean, sd
 
 torch is imported only by the trainers, so loading a model and predicting stays light.
 """
@@ -16,11 +19,13 @@ from margnet.nn.init import initialize
 from margnet.nn.modelfile import FORMAT as MODEL_FORMAT
 from margnet.nn.modelfile import load_model, save_model
 from margnet.nn.models import ARCHS, Architecture, Network, architecture, count_parameters, delay_embed, tensor_shapes
+from margnet.nn.runs import Evaluation, RepeatedRuns, TrainingRun, configure, score, train, train_repeats
 from margnet.nn.scaling import MinMax
 from margnet.nn.training import TrainConfig, evaluate, fit
 
 __all__ = [
-    "ARCHS", "Architecture", "Estimator", "FastConfig", "LMConfig", "MODEL_FORMAT", "MinMax", "Network",
-    "TrainConfig", "architecture", "count_parameters", "delay_embed", "evaluate", "fit", "flops_per_sample",
-    "initialize", "load_model", "save_model", "tensor_shapes",
+    "ARCHS", "Architecture", "Estimator", "Evaluation", "FastConfig", "LMConfig", "MODEL_FORMAT", "MinMax", "Network",
+    "RepeatedRuns", "TrainConfig", "TrainingRun", "architecture", "configure", "count_parameters", "delay_embed",
+    "evaluate", "fit", "flops_per_sample", "initialize", "load_model", "save_model", "score", "tensor_shapes",
+    "train", "train_repeats",
 ]

@@ -10,17 +10,21 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from margnet.core.config import to_dict
 from margnet.core.errors import DataError, check_finite
+from margnet.core.records import ChannelTable
 from margnet.nn.configs import FastConfig, LMConfig
 from margnet.nn.estimator import Estimator
 from margnet.nn.init import initialize
 from margnet.nn.models import Network, architecture, delay_embed
 from margnet.nn.scaling import MinMax
+
+if TYPE_CHECKING:
+    from margnet.nn._torchnet import TrainResult
 
 
 @dataclass
@@ -50,9 +54,12 @@ Split = tuple[np.ndarray, np.ndarray, np.ndarray | None]
 
 def _check_split(data, name: str) -> Split:
     try:
-        X, Y, seg = data
+        X, Y, *rest = data
+        seg = rest[0] if len(rest) == 1 else None
+        if len(rest) > 1:
+            raise ValueError
     except (TypeError, ValueError):
-        raise DataError(f"{name}: expected (X, Y, seg)") from None
+        raise DataError(f"{name}: expected (X, Y, seg), (X, Y) or a ChannelTable") from None
     X = np.asarray(X, dtype=np.float64)
     Y = np.asarray(Y, dtype=np.float64)
     if X.ndim != 2 or Y.ndim != 2 or X.shape[0] != Y.shape[0] or X.shape[0] < 2:
@@ -66,30 +73,56 @@ def _check_split(data, name: str) -> Split:
     return X, Y, seg
 
 
+def _provenance(train, val, spec, columns, dataset):
+    """spec, columns and the ``dataset`` entry from ChannelTables, unless given explicitly."""
+    tables = [t for t in (train, val) if isinstance(t, ChannelTable)]
+    if not tables:
+        return spec, columns, dataset
+    first = tables[0]
+    for t in tables[1:]:
+        if t.columns != first.columns:
+            raise DataError(f"validation table has columns {t.columns} ({t.spec}), "
+                            f"the training table {first.columns} ({first.spec})")
+    if spec is None:
+        spec = first.spec
+    if columns is None:
+        columns = list(first.columns)
+    if dataset is None and first.source is not None:
+        dataset = first.source.to_meta()
+    return spec, columns, dataset
+
+
 def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: str | None = None,
         columns: list[str] | None = None, callback: Callable[[dict], None] | None = None,
-        dataset: dict | None = None, probe: dict[str, Split] | None = None) -> tuple[Estimator, object]:
+        dataset: dict | None = None, probe: dict[str, Split] | None = None) -> tuple[Estimator, TrainResult]:
     """Train one network.
 
     Parameters
     ----------
-    train, val : ``(X, Y, seg)`` raw inputs (N, d), targets (N, 3, m/s^2), scenario ids
-        (or None); ``val`` drives early stopping and may be None
+    train, val : :class:`~margnet.core.records.ChannelTable` or ``(X, Y, seg)`` / ``(X, Y)``:
+        raw inputs (N, d), targets (N, 3, m/s^2), scenario ids (or None); ``val`` drives
+        early stopping and may be None
     cfg : the run's :class:`TrainConfig`
     seed : the only source of randomness (initial weights, mini-batch order)
-    spec, columns : channel spec and column names stored with the model
+    spec, columns : channel spec and column names stored with the model (default: the
+        tables' own)
     callback : called with ``{"epoch", "perf", "vperf", "val_r", "time_s", ...}`` per epoch
-    dataset : JSON-ready description of the data source, stored with the model
+    dataset : JSON-ready description of the data source, stored with the model (default: the
+        training table's ``source``: dataset path, sha256, source_db_sha256, samples, rate_hz,
+        config -- what ``estimate`` / ``validate`` need to recompute the channels)
     probe : extra ``name -> (X, Y, seg)`` splits whose r(A) the callback record carries as
         ``"r_<name>"`` (learning curves, benchmarks); they never influence training
 
     Returns
     -------
-    (Estimator, TrainResult) : the best-validation model and the trainer's record
+    (Estimator, TrainResult) : the best-validation model and the trainer's own record
+        (:class:`margnet.nn._torchnet.TrainResult`: epochs, stopped, best_epoch, wall_s, history);
+        :func:`margnet.nn.train` wraps both, with scores, in a :class:`~margnet.nn.runs.TrainingRun`
     """
     import torch
 
     cfg = cfg or TrainConfig()
+    spec, columns, dataset = _provenance(train, val, spec, columns, dataset)
     X, Y, seg = _check_split(train, "training split")
     if val is not None:
         Xv, Yv, segv = _check_split(val, "validation split")
@@ -162,10 +195,13 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
 
 
 def evaluate(est: Estimator, splits: dict[str, Split], dtype=np.float64) -> dict[str, dict[str, float]]:
-    """Pearson r (X, Y, Z, A) of ``est`` on each ``name -> (X, Y, seg)``."""
+    """Pearson r (X, Y, Z, A) of ``est`` on each ``name -> (X, Y, seg)`` or ChannelTable (a plain dict;
+    :func:`margnet.nn.score` gives the same as an :class:`~margnet.nn.runs.Evaluation`)."""
     from margnet.core.stats import r_xyza
 
     out = {}
-    for name, (X, Y, seg) in splits.items():
+    for name, data in splits.items():
+        X, Y, *rest = data
+        seg = rest[0] if rest else None
         out[name] = r_xyza(Y, est.predict(X, seg, dtype=dtype), f"{name} split")
     return out
