@@ -11,7 +11,8 @@ import pytest
 from _nn_synth import COLUMNS, SPEC, make_task
 from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, process_scenario
-from margnet.export.chain import ChainSettings, check_scenario
+from margnet.export.chain import ChainSettings
+from margnet.export.verify import check_scenario
 from margnet.features import channels as ch
 from margnet.nn import Estimator, MinMax, Network, architecture, initialize
 from margnet.nn.models import delay_embed

@@ -13,12 +13,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _export_models import chain_model, needs_gcc, task_model
+from _helpers import synthetic_scenario
 from margnet.cli import main
-from margnet.core.records import Scenario, TruthRecord
 from margnet.dataset import DatasetConfig, build_dataset
 from margnet.export import c_model as xc
+from margnet.export import cbuild as xb
 from margnet.export import chain as xch
-from margnet.export.c_model import ExportError
+from margnet.export import csource as xs
+from margnet.export import flops as xf
+from margnet.export import verify as xv
+from margnet.export.csource import ExportError
 from margnet.features import channels as ch
 from margnet.filters import EKFConfig, FilterConfig, GRDConfig
 from margnet.filters.synth import synthetic_marg
@@ -34,7 +38,7 @@ def write_c(est, d, settings=None, chain=True):
     if chain:
         c = xch.chain_code(est, m, settings or xch.ChainSettings(DatasetConfig(), 1000.0, "defaults"))
         files.update(c.files)
-    xc.write_files(files, d)
+    xb.write_files(files, d)
     return m, c
 
 
@@ -42,8 +46,8 @@ class ModelLib:
     """margnet_model.c built with the issue's flags as a shared library."""
 
     def __init__(self, d, n_in):
-        assert xc.STRICT_FLAGS == STRICT
-        so = xc.compile_c([d / xc.MODEL_C], d / "libmodel.so", d, flags=xc.PEDANTIC, shared=True)
+        assert xb.STRICT_FLAGS == STRICT
+        so = xb.compile_c([d / xc.MODEL_C], d / "libmodel.so", d, flags=xb.PEDANTIC, shared=True)
         self.lib = ctypes.CDLL(str(so))
         fp = np.ctypeslib.ndpointer(np.float32, flags="C_CONTIGUOUS")
         self.lib.margnet_forward.argtypes = [fp, fp]
@@ -65,7 +69,7 @@ class ModelLib:
 @settings(max_examples=300, deadline=None)
 @given(st.floats(width=32, allow_nan=False, allow_infinity=False))
 def test_float_literal_round_trips(v):
-    s = xc.flit(v)
+    s = xs.flit(v)
     assert s.endswith("f") and ("." in s or "e" in s)
     assert np.float32(s[:-1]) == np.float32(v)
 
@@ -88,13 +92,13 @@ def test_flop_counter_on_hand_written_code():
         y[0] = +a[0];                             /* 0 */
     }
     """
-    assert xc.count_flops(src, "f", {"N": 5}) == 40 + 16 + 4
+    assert xf.count_flops(src, "f", {"N": 5}) == 40 + 16 + 4
     with pytest.raises(ExportError, match="data-dependent"):
-        xc.count_flops("void f(float *y) { if (y[0] > 0.0f) y[0] = 1.0f; }", "f")
+        xf.count_flops("void f(float *y) { if (y[0] > 0.0f) y[0] = 1.0f; }", "f")
     with pytest.raises(ExportError, match="not counted"):
-        xc.count_flops("void f(float *y) { y[0] = g(y[1]); }", "f")
+        xf.count_flops("void f(float *y) { y[0] = g(y[1]); }", "f")
     with pytest.raises(ExportError, match="not an integer constant"):
-        xc.count_flops("void f(float *y, int n) { for (int i = 0; i < n; ++i) y[i] *= 2.0f; }", "f")
+        xf.count_flops("void f(float *y, int n) { for (int i = 0; i < n; ++i) y[i] *= 2.0f; }", "f")
 
 
 @pytest.mark.parametrize("arch,hidden,const_col", [("cfnn2", 34, None), ("cfnn1", 18, None), ("ftdnn", 10, None),
@@ -165,7 +169,7 @@ def test_c_network_matches_python(tmp_path, arch, hidden, const_col, rng):
     m, _ = write_c(est, tmp_path, chain=False)
     f = ModelLib(tmp_path, m.n_in)
     # the self-test program: Python's vectors (10 % beyond the training ranges) compiled in
-    assert xc.run_selftest(tmp_path) <= xc.NET_RTOL
+    assert xb.run_selftest(tmp_path) <= xc.NET_RTOL
     got = f(m.test_in)
     ref = m.test_out
     assert np.max(np.abs(got - ref)) / np.max(np.abs(ref)) <= 1e-5
@@ -197,7 +201,7 @@ def test_model_code_has_no_globals_no_malloc_only_expf(tmp_path):
     write_c(est, tmp_path, chain=False)
     src = (tmp_path / xc.MODEL_C).read_text()
     assert "malloc" not in src and "double" not in src
-    rep = xc.object_report(tmp_path, groups={"model": [xc.MODEL_C]})
+    rep = xb.object_report(tmp_path, groups={"model": [xc.MODEL_C]})
     assert rep["mutable_globals"] == []
     assert rep["undefined"] == ["expf"]
     assert rep["model"]["rodata"] >= 4 * est.n_params  # the weights are read-only data
@@ -239,7 +243,7 @@ def test_c_chain_matches_python_over_30_s(tmp_path, spec, arch, cfg):
     s = xch.ChainSettings(cfg, 1000.0, "test")
     est = chain_model(spec, arch, settings=s)
     _, c = write_c(est, tmp_path, s)
-    r = xch.verify_chain(est, s, tmp_path, seconds=30.0)
+    r = xv.verify_chain(est, s, tmp_path, seconds=30.0)
     assert r["outputs"] == 30 * int(s.rate_hz)
     assert r["max_rel_err"] <= xch.CHAIN_RTOL
     assert r["state_bytes"] == c.state_bytes  # no padding: the printed size is the compiler's
@@ -253,8 +257,8 @@ def test_chain_output_cadence_and_held_samples(tmp_path):
     s = xch.ChainSettings(DatasetConfig(), 1000.0, "test")
     est = chain_model("AccGyrMagGRDeIMUf", settings=s)
     write_c(est, tmp_path, s)
-    gyr, acc, mag = xch.check_scenario(5.0, 1000.0, seed=3)
-    lib = xch.ChainLib(tmp_path, 16)
+    gyr, acc, mag = xv.check_scenario(5.0, 1000.0, seed=3)
+    lib = xv.ChainLib(tmp_path, 16)
     try:
         out, _, flags = lib.run(gyr, acc, mag)
         # a new output at the last raw sample of every block of 10, nowhere else
@@ -274,9 +278,9 @@ def test_chain_output_cadence_and_held_samples(tmp_path):
             for k in range(1, x.shape[0]):
                 bad = ~np.isfinite(x[k])
                 x[k, bad] = x[k - 1, bad]
-        py, _ = xch.python_chain(est, s, *held)
-        assert xch.compare(out2, py) <= xch.CHAIN_RTOL
-        assert xch.compare(out2, out) > 1e-4  # the disturbed samples did change the outputs
+        py, _ = xv.python_chain(est, s, *held)
+        assert xv.compare(out2, py) <= xch.CHAIN_RTOL
+        assert xv.compare(out2, out) > 1e-4  # the disturbed samples did change the outputs
     finally:
         lib.close()
 
@@ -296,7 +300,7 @@ def test_cortex_m4_build_single_precision_only(tmp_path):
     s = xch.ChainSettings(DatasetConfig(), 1000.0, "test")
     est = chain_model("AccGyrMagGRDeEKFqIMUf", settings=s)
     write_c(est, tmp_path, s)
-    rep = xc.object_report(tmp_path, shutil.which("arm-none-eabi-gcc"), xc.PEDANTIC + xc.CORTEX_M4)
+    rep = xb.object_report(tmp_path, shutil.which("arm-none-eabi-gcc"), xb.PEDANTIC + xb.CORTEX_M4)
     assert rep["double_helpers"] == []  # no software double arithmetic on the single-precision FPU
     assert rep["mutable_globals"] == []
     assert rep["model"]["rodata"] >= 4 * est.n_params
@@ -310,11 +314,7 @@ def test_cortex_m4_build_single_precision_only(tmp_path):
 def _db_scenario(name, seconds, seed):
     rec, q, a = synthetic_marg(int(seconds * 1000), 1000.0, seed, rate_amp_rads=0.5, acc_amp_mps2=1.0,
                                q0_wxyz=[1.0, 0, 0, 0])
-    n = rec.n
-    z3 = np.zeros((n, 3))
-    truth = TruthRecord(rec.t_s, z3, z3, a, q, rec.gyr_rads, rec.acc_mps2, rec.mag_uT, np.zeros((n, 6)), 1000.0)
-    rec.baro_m = np.zeros(n)  # the database format requires a barometer channel
-    return Scenario(name, "synthetic", truth, rec)
+    return synthetic_scenario(name, rec, q, a)
 
 
 @pytest.fixture(scope="module")
@@ -347,7 +347,7 @@ def test_chain_reproduces_the_dataset_file(trained, tmp_path):
 
     with open_database(d / "db.h5") as db:
         scn = db.load("000_syn")
-    lib = xch.ChainLib(tmp_path, 16)
+    lib = xv.ChainLib(tmp_path, 16)
     try:
         out, inputs, _ = lib.run(scn.marg.gyr_rads, scn.marg.acc_mps2, scn.marg.mag_uT)
     finally:
@@ -355,7 +355,7 @@ def test_chain_reproduces_the_dataset_file(trained, tmp_path):
     X, _, _ = ds.arrays(est.spec, ["000_syn"])  # what the network saw in training
     assert inputs.shape == X.shape == (3000, 16)
     assert np.max(np.abs(inputs - X), axis=0).max() < 2e-3
-    assert xch.compare(out, est.predict(X)) <= xch.CHAIN_RTOL
+    assert xv.compare(out, est.predict(X)) <= xch.CHAIN_RTOL
 
 
 @needs_gcc

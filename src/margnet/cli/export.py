@@ -50,7 +50,10 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     from margnet.core.errors import ConfigError
     from margnet.core.provenance import code_version, write_json_atomic
     from margnet.export import c_model as xc
+    from margnet.export import cbuild as xb
     from margnet.export import chain as xch
+    from margnet.export import csource as xs
+    from margnet.export import verify as xv
     from margnet.nn import Estimator
 
     if iterations < 1:
@@ -71,7 +74,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     p = xc.PAPER
     click.echo(f"paper CFNN2H34 parameters {p['parameters']} weight_bytes {p['weight_bytes']} flops {p['flops']} "
                f"(network {p['ekf_speedup']:.0%} faster than the EKF, MATLAB)")
-    cc = xc.find_cc()
+    cc = xb.find_cc()
     steps = int(bool(c_dir)) * (1 + 2 * verify + bench + 2) + int(bool(onnx_path)) * (1 + verify)
     with progress(disable=quiet) as bar:
         task = bar.add_task("export", total=max(steps, 1), info="")
@@ -90,7 +93,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                                     "decimation": settings.factor, "rate_hz": settings.rate_hz,
                                     "antialias": settings.dataset.antialias, "uses": ch_code.uses,
                                     "state_bytes": ch_code.state_bytes}
-            paths = xc.write_files(files, c_dir)
+            paths = xb.write_files(files, c_dir)
             summary["files"] += [str(q) for q in paths]
             for q in paths:
                 click.echo(f"wrote {q}")
@@ -104,24 +107,24 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                 summary["c_checks"] = "skipped: no gcc"
             else:
                 if verify:
-                    err = xc.run_selftest(c_dir, cc)
+                    err = xb.run_selftest(c_dir, cc)
                     summary["selftest_max_rel_err"] = err
                     _say("selftest_max_rel_err", f"{err:.2e}")
                     step("self-test")
                     if ch_code is not None:
-                        r = xch.verify_chain(est, settings, c_dir, cc=cc)
+                        r = xv.verify_chain(est, settings, c_dir, cc=cc)
                         summary["chain_check"] = r
                         _say("chain_max_rel_err", f"{r['max_rel_err']:.2e}")
                         _say("chain_state_bytes_compiled", r["state_bytes"])
                         if r["max_rel_err"] > xch.CHAIN_RTOL:
-                            raise xc.ExportError(f"C chain differs from Python over {r['seconds']:g} s: "
+                            raise xs.ExportError(f"C chain differs from Python over {r['seconds']:g} s: "
                                                  f"relative error {r['max_rel_err']:.2e} > {xch.CHAIN_RTOL:g}")
                     step("chain check")
                 if bench:
-                    src = xch.bench_source(cm, ch_code, settings or xch.settings_for(est, dataset_path, config_path,
+                    src = xv.bench_source(cm, ch_code, settings or xch.settings_for(est, dataset_path, config_path,
                                                                                       raw_rate_hz))
                     # the EKF / GRD steps are timed in the same build even when the chain is not exported
-                    t = xc.measure(c_dir, src, cc, iterations, extra_files=xch.filters_files())
+                    t = xb.measure(c_dir, src, cc, iterations, extra_files=xch.filters_files())
                     summary["timing_ns"] = t
                     for k in ("forward_ns", "ekf_ns", "grd_ns", "chain_raw_ns"):
                         if k in t:
@@ -131,7 +134,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                         summary["forward_over_ekf"] = ratio
                         _say("forward_over_ekf", round(ratio, 2))
                     step("timing")
-                host = xc.object_report(c_dir, cc)
+                host = xb.object_report(c_dir, cc)
                 summary["host_objects"] = host
                 for g in ("model", "chain"):
                     if g in host:
@@ -139,13 +142,13 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                         _say(f"host_{g}_rodata_bytes", host[g]["rodata"])
                 _say("mutable_globals", len(host["mutable_globals"]))
                 step("host objects")
-                arm = xc.find_cc("arm-none-eabi-gcc")
+                arm = xb.find_cc("arm-none-eabi-gcc")
                 if arm is None:
                     console.print("[yellow]arm-none-eabi-gcc not found (Debian: apt-get install gcc-arm-none-eabi): "
                                   "Cortex-M4 sizes skipped")
                     summary["cortex_m4"] = "skipped: arm-none-eabi-gcc not installed"
                 else:
-                    m4 = xc.object_report(c_dir, arm, xc.PEDANTIC + xc.CORTEX_M4)
+                    m4 = xb.object_report(c_dir, arm, xb.PEDANTIC + xb.CORTEX_M4)
                     summary["cortex_m4"] = m4
                     for g in ("model", "chain"):
                         if g in m4:
@@ -167,7 +170,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                 _say("onnx_max_rel_err", f"{err:.2e}")
                 tol = xo.ONNX_RTOL if onnx_dtype == "float32" else 1e-12
                 if err > tol:
-                    raise xc.ExportError(f"ONNX graph differs from Python: relative error {err:.2e} > {tol:g}")
+                    raise xs.ExportError(f"ONNX graph differs from Python: relative error {err:.2e} > {tol:g}")
                 step("onnxruntime")
     if json_path:
         write_json_atomic(json_path, summary)

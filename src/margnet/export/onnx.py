@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from margnet.core.provenance import atomic_path, code_version
-from margnet.export.c_model import ExportError
+from margnet.export.csource import ExportError
 from margnet.nn.estimator import Estimator
 from margnet.nn.models import layer_sources
 

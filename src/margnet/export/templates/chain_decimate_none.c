@@ -1,0 +1,4 @@
+    /* no decimation (raw rate = NN rate) */
+    for (int k = 0; k < 9; ++k) {
+        dec[k] = raw[k];
+    }
