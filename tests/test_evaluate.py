@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from margnet.cli import main
-from margnet.metrics.evaluate import Evaluation, evaluate_dataset, format_rows, rows_for
+from margnet.metrics.evaluate import EvaluationRows, evaluate_dataset, format_rows, rows_for
 from margnet.metrics.integration import WindowConfig
 
 RATE = 100.0
@@ -55,7 +55,7 @@ def test_constant_bias_gives_half_b_t_squared():
     ds = FakeDataset({f"s{i}": _scenario(40.0, rng) for i in range(3)}, bias)
     truth_model = lambda X, seg: np.concatenate([sc["target"] for sc in ds._scen.values()])  # noqa: E731
     ev = evaluate_dataset(ds, truth_model, "GRDa", "test", WindowConfig(n_windows=20, seed=1))
-    assert isinstance(ev, Evaluation) and ev.windows == 20
+    assert isinstance(ev, EvaluationRows) and ev.windows == 20
     assert set(ev.baselines) == {"GRDa", "EKFa"}  # VQFa is absent from this dataset: skipped
     # a constant bias b adds exactly b T^2 / 2 (the trapezoid is exact for constants); the true
     # acceleration itself integrates to within the trapezoid's O(dt^2) floor (a few mm at 15 s)

@@ -34,7 +34,7 @@ def horizon_key(h: float) -> str:
 
 
 @dataclass
-class Evaluation:
+class EvaluationRows:
     """Rows of a model and its baselines on one split.
 
     Attributes
@@ -119,7 +119,7 @@ def evaluate_dataset(
     cfg: WindowConfig | None = None,
     baselines: Sequence[str] = FILTER_BASELINES,
     corrected: Mapping[str, Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray]] | None = None,
-) -> Evaluation:
+) -> EvaluationRows:
     """Rows of a model and of the filter baselines on a dataset split.
 
     Parameters
@@ -161,10 +161,10 @@ def evaluate_dataset(
     rows, n_windows = rows_for(scen, estimates, cfg)
     model = rows.pop("model", None)
     cfg = cfg or WindowConfig()
-    return Evaluation(split=split, windows=n_windows, horizons_s=tuple(cfg.horizons_s), model=model, baselines=rows)
+    return EvaluationRows(split=split, windows=n_windows, horizons_s=tuple(cfg.horizons_s), model=model, baselines=rows)
 
 
-def format_rows(ev: Evaluation) -> list[str]:
+def format_rows(ev: EvaluationRows) -> list[str]:
     """Plain-text lines, one per method: r X Y Z A, then position error per horizon (m, x/y/z)."""
     hs = [horizon_key(h) for h in ev.horizons_s]
     head = f"{'method':<14} {'rX':>6} {'rY':>6} {'rZ':>6} {'rA':>6}  " + "  ".join(f"{h + 's pos err x/y/z (m)':>22}"
