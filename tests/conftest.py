@@ -18,7 +18,7 @@ def rng():
     return np.random.default_rng(12345)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def broad_dir():
     if not BROAD_DIR.is_dir():
         pytest.skip(f"BROAD data not found at {BROAD_DIR} (../shared is absent)")

@@ -8,9 +8,10 @@ import h5py
 import numpy as np
 import pytest
 
+from _helpers import motion_scenario
 from margnet.cli import main
-from margnet.core.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
-from margnet.core.records import MargRecord, Scenario, TruthRecord
+from margnet.core.frames import euler_rates_to_body_rates
+from margnet.core.records import Scenario
 from margnet.dataset import DatasetConfig, build_dataset
 from margnet.io.database import write_database
 from margnet.nn import Estimator, architecture, count_parameters
@@ -31,17 +32,8 @@ def random_scenario(name: str, seconds: float, rng, rate: float = 1000.0) -> Sce
     ang_amp = np.array([0.3, 0.3, 1.0]) * rng.uniform(0.3, 1.0, size=3)
     rpy = ang_amp * np.sin(f[1] * t[:, None])
     rpy_dot = ang_amp * f[1] * np.cos(f[1] * t[:, None])
-    q = quat_from_euler(rpy)
     gyr = euler_rates_to_body_rates(rpy, rpy_dot)
-    sf = quat_rotate_inv(q, acc - G_WORLD_MPS2)
-    mag = quat_rotate_inv(q, np.broadcast_to(EARTH_UT, (len(t), 3)))
-    truth = TruthRecord(t_s=t, pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=q, gyr_rads=gyr, sf_mps2=sf,
-                        mag_uT=mag, joints=np.hstack([pos, rpy]), rate_hz=rate)
-    marg = MargRecord(t_s=t, acc_mps2=sf + 0.05 * rng.normal(size=sf.shape),
-                      gyr_rads=gyr + 0.002 * rng.normal(size=gyr.shape),
-                      mag_uT=mag + 0.3 * rng.normal(size=mag.shape), rate_hz=rate,
-                      baro_m=pos[:, 2] + 0.1 * rng.normal(size=len(t)))
-    return Scenario(name=name, kind="test", truth=truth, marg=marg, meta={})
+    return motion_scenario(name, t, pos, vel, acc, rpy, gyr, rng, EARTH_UT, rate=rate)
 
 
 @pytest.fixture(scope="module")

@@ -10,11 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from _helpers import EARTH_UT, motion_scenario
 from margnet.cli import main
 from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError
-from margnet.core.frames import G_WORLD_MPS2, quat_angle, quat_from_euler, quat_rotate, quat_rotate_inv, quat_to_euler
-from margnet.core.records import MargRecord, Scenario, TruthRecord
+from margnet.core.frames import G_WORLD_MPS2, quat_angle, quat_rotate, quat_to_euler
+from margnet.core.records import MargRecord, Scenario
 from margnet.dataset import (
     Dataset,
     DatasetConfig,
@@ -29,8 +30,6 @@ from margnet.features.imuf import decimate, imuf
 from margnet.filters import run_filter
 from margnet.io.database import write_database
 
-EARTH_UT = np.array([0.0, 20.0, -43.0])  # world ENU, roughly central Europe
-
 
 def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind: str = "test",
                       translate: bool = True) -> Scenario:
@@ -44,18 +43,9 @@ def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind
     spin, wob, fw = 0.5, 0.3, 2 * np.pi * 0.2
     rpy = np.stack([wob * np.sin(fw * t), np.zeros_like(t), spin * t], axis=1)
     rpy_dot = np.stack([wob * fw * np.cos(fw * t), np.zeros_like(t), np.full_like(t, spin)], axis=1)
-    q = quat_from_euler(rpy)
     # body rates of ZYX Euler angles with pitch = 0: p = roll', q = yaw' sin(roll), r = yaw' cos(roll)
     gyr = np.stack([rpy_dot[:, 0], rpy_dot[:, 2] * np.sin(rpy[:, 0]), rpy_dot[:, 2] * np.cos(rpy[:, 0])], axis=1)
-    sf = quat_rotate_inv(q, acc - G_WORLD_MPS2)
-    mag = quat_rotate_inv(q, np.broadcast_to(EARTH_UT, (len(t), 3)))
-    truth = TruthRecord(t_s=t, pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=q, gyr_rads=gyr, sf_mps2=sf,
-                        mag_uT=mag, joints=np.hstack([pos, rpy]), rate_hz=rate)
-    marg = MargRecord(t_s=t, acc_mps2=sf + 0.05 * rng.normal(size=sf.shape),
-                      gyr_rads=gyr + 0.002 * rng.normal(size=gyr.shape),
-                      mag_uT=mag + 0.3 * rng.normal(size=mag.shape), rate_hz=rate,
-                      baro_m=pos[:, 2] + 0.1 * rng.normal(size=len(t)))
-    return Scenario(name=name, kind=kind, truth=truth, marg=marg, meta={"seed": 1})
+    return motion_scenario(name, t, pos, vel, acc, rpy, gyr, rng, EARTH_UT, rate=rate, kind=kind, meta={"seed": 1})
 
 
 @pytest.fixture(scope="module")

@@ -30,12 +30,12 @@ n_windows = 20
 
 @pytest.fixture(scope="module")
 def tiny_db(tmp_path_factory):
+    from _helpers import EARTH_UT, sines_scenario
     from margnet.io.database import write_database
-    from test_eval_experiments import EARTH_UT, _scenario
 
     d = tmp_path_factory.mktemp("cli")
     rng = np.random.default_rng(11)
-    write_database(d / "db.h5", [_scenario(f"{i:03d}_cli", 8.0, rng) for i in range(10)], config={"test": True},
+    write_database(d / "db.h5", [sines_scenario(f"{i:03d}_cli", 8.0, rng) for i in range(10)], config={"test": True},
                    seed=11, earth_field_uT=EARTH_UT)
     (d / "tiny.toml").write_text(TINY_TOML)
     return d

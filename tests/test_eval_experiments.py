@@ -12,9 +12,8 @@ import json
 import numpy as np
 import pytest
 
+from _helpers import EARTH_UT, sines_scenario
 from margnet.core.errors import ConfigError, DataError
-from margnet.core.frames import G_WORLD_MPS2, euler_rates_to_body_rates, quat_from_euler, quat_rotate_inv
-from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.dataset import Dataset, DatasetConfig, build_dataset
 from margnet.io.database import write_database
 from margnet.metrics import correlation as metrics
@@ -23,36 +22,14 @@ from margnet.paper import experiments as ex
 from margnet.paper import report
 from margnet.paper.sweep import SweepOptions
 
-EARTH_UT = np.array([0.0, 20.0, -43.0])
 OPTS = SweepOptions(no_dask=True, progress=False)
-
-
-def _scenario(name, seconds, rng, rate=1000.0):
-    """Sum-of-sines translation and attitude (closed form), noisy biased sensors."""
-    t = np.arange(int(round(seconds * rate))) / rate
-    w = 2 * np.pi * rng.uniform(0.1, 0.6, size=(3, 3))
-    amp, ph = rng.uniform(0.3, 2.0, size=(3, 3)), rng.uniform(0, 6.3, (3, 3))
-    arg = w[None] * t[:, None, None] + ph[None]
-    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
-    fr, ar, pr = 2 * np.pi * rng.uniform(0.1, 0.4, 3), np.array([0.4, 0.3, 1.5]), rng.uniform(0, 6.3, 3)
-    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
-    q = quat_from_euler(rpy)
-    gyr = euler_rates_to_body_rates(rpy, rpy_dot)
-    sf = quat_rotate_inv(q, acc - G_WORLD_MPS2)
-    mag = quat_rotate_inv(q, np.broadcast_to(EARTH_UT, (len(t), 3)))
-    truth = TruthRecord(t_s=t, pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=q, gyr_rads=gyr, sf_mps2=sf,
-                        mag_uT=mag, joints=np.hstack([pos, rpy]), rate_hz=rate)
-    marg = MargRecord(t_s=t, acc_mps2=sf + 0.05 * rng.normal(size=sf.shape) + 0.1,
-                      gyr_rads=gyr + 0.002 * rng.normal(size=gyr.shape), mag_uT=mag + 0.3 * rng.normal(size=mag.shape),
-                      rate_hz=rate, baro_m=pos[:, 2] + 0.1 * rng.normal(size=len(t)))
-    return Scenario(name=name, kind="eval-test", truth=truth, marg=marg, meta={})
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     d = tmp_path_factory.mktemp("exp")
     rng = np.random.default_rng(5)
-    write_database(d / "db.h5", [_scenario(f"{i:03d}_eval", 8.0, rng) for i in range(10)], config={"test": True},
+    write_database(d / "db.h5", [sines_scenario(f"{i:03d}_eval", 8.0, rng) for i in range(10)], config={"test": True},
                    seed=5, earth_field_uT=EARTH_UT)
     build_dataset(d / "db.h5", d / "ds.h5", DatasetConfig(filters=["EKF", "GRD"]), seed=1)
     return d
@@ -149,7 +126,7 @@ def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, t
     assert Dataset.open(built[0]).rate_hz == 50.0
     with pytest.raises(DataError, match="not built from this database"):
         other = tmp_path / "other.h5"
-        write_database(other, [_scenario("000_x", 2.0, np.random.default_rng(0))], config={}, seed=0,
+        write_database(other, [sines_scenario("000_x", 2.0, np.random.default_rng(0))], config={}, seed=0,
                        earth_field_uT=EARTH_UT)
         ex.run_rate(str(other), ds_path, ecfg, tiny / "cache", OPTS, res, divisors=(20,), arch="linear")
 

@@ -19,13 +19,9 @@ T10 = "10_undisturbed_slow_translation_A"
 
 
 @pytest.fixture(scope="module")
-def trial_dir(tmp_path_factory):
-    from conftest import BROAD_DIR
-
-    if not BROAD_DIR.is_dir():
-        pytest.skip(f"BROAD data not found at {BROAD_DIR}")
+def trial_dir(tmp_path_factory, broad_dir):
     d = tmp_path_factory.mktemp("fig7")
-    crop_broad(BROAD_DIR / f"{T10}.mat", d / f"{T10}.hdf5", pre_s=5.0, dur_s=40.0)
+    crop_broad(broad_dir / f"{T10}.mat", d / f"{T10}.hdf5", pre_s=5.0, dur_s=40.0)
     return d
 
 

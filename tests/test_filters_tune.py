@@ -6,11 +6,11 @@ import h5py
 import numpy as np
 import pytest
 
+from _helpers import synthetic_scenario
 from margnet.cli import main
 from margnet.core import frames
 from margnet.core.config import load_config
 from margnet.core.errors import ConfigError
-from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.filters import FilterConfig, run_filter
 from margnet.filters.synth import EARTH_FIELD_UT, synthetic_marg
 from margnet.io.database import write_database
@@ -19,12 +19,7 @@ from margnet.paper.tune import TuneConfig, config_toml, tune
 
 def _scenario(i, n, rate, **kw):
     rec, q, a = synthetic_marg(n, rate, seed=100 + i, **kw)
-    z = np.zeros((n, 3))
-    truth = TruthRecord(t_s=rec.t_s, pos_m=z, vel_mps=z, acc_mps2=a, quat_wxyz=q, gyr_rads=rec.gyr_rads,
-                        sf_mps2=rec.acc_mps2, mag_uT=rec.mag_uT, joints=np.zeros((n, 6)), rate_hz=rate)
-    marg = MargRecord(t_s=rec.t_s, acc_mps2=rec.acc_mps2, gyr_rads=rec.gyr_rads, mag_uT=rec.mag_uT, rate_hz=rate,
-                      baro_m=np.zeros(n))
-    return Scenario(name=f"{i:03d}_synthetic", kind="synthetic", truth=truth, marg=marg, meta={"seed": i})
+    return synthetic_scenario(f"{i:03d}_synthetic", rec, q, a, meta={"seed": i})
 
 
 def _db(path, n_scen=2, n=12000, **kw):

@@ -24,15 +24,11 @@ TRIALS = ("10_undisturbed_slow_translation_A", "11_undisturbed_slow_translation_
 
 
 @pytest.fixture(scope="module")
-def cropped(tmp_path_factory, request):
+def cropped(tmp_path_factory, broad_dir):
     """Four BROAD trials cut to 35 s around the start of their movement phase (.hdf5 layout)."""
-    from conftest import BROAD_DIR
-
-    if not BROAD_DIR.is_dir():
-        pytest.skip(f"BROAD data not found at {BROAD_DIR}")
     d = tmp_path_factory.mktemp("broad")
     for t in TRIALS:
-        crop_broad(BROAD_DIR / f"{t}.mat", d / f"{t}.hdf5", pre_s=4.0, dur_s=35.0)
+        crop_broad(broad_dir / f"{t}.mat", d / f"{t}.hdf5", pre_s=4.0, dur_s=35.0)
     return d
 
 
