@@ -4,6 +4,8 @@ API (docs/ARCHITECTURE.md)::
 
     run_filter(name, marg, cfg=None, *, q0_wxyz=None) -> OrientationRecord
         name in FILTERS = ("EKF", "GRD", "VQF", "EKF6", "GRD6", "VQF6")
+    run_filter_arrays(name, *, gyr, acc, mag=None, rate_hz, **gains) -> (N,4) quat_wxyz
+        numpy in (rad/s, m/s^2, uT), numpy out; mag=None runs the 6-axis variant
     external_acceleration(quat_wxyz, acc_mps2) -> (N,3)
     EKFFilter / GRDFilter / VQFFilter(rate_hz, cfg, use_mag).update(gyr, acc, mag) -> quat_wxyz
     EKFConfig, GRDConfig, VQFConfig, FilterConfig(ekf, grd, vqf)
@@ -23,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from margnet.core import frames
+from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError
 from margnet.core.records import MargRecord, OrientationRecord
 from margnet.filters.common import check_marg, first_init_index
@@ -35,7 +38,8 @@ FILTERS = ("EKF", "GRD", "VQF", "EKF6", "GRD6", "VQF6")
 
 __all__ = [
     "FILTERS", "EKFConfig", "EKFFilter", "FilterConfig", "GRDConfig", "GRDFilter", "VQFConfig", "VQFFilter",
-    "euler_continuous", "external_acceleration", "make_filter", "run_ekf", "run_filter", "run_grd", "run_vqf",
+    "euler_continuous", "external_acceleration", "make_filter", "run_ekf", "run_filter", "run_filter_arrays",
+    "run_grd", "run_vqf",
 ]
 
 
@@ -110,6 +114,60 @@ def run_filter(name: str, marg: MargRecord, cfg=None, *, q0_wxyz=None) -> Orient
     acc_ext = np.full(acc.shape, np.nan)
     acc_ext[ok] = external_acceleration(q[ok], acc[ok])
     return OrientationRecord(name=name, quat_wxyz=q, euler_rad=frames.quat_to_euler(q), acc_ext_mps2=acc_ext)
+
+
+def run_filter_arrays(name: str, *, gyr, acc, mag=None, rate_hz: float, **gains) -> np.ndarray:
+    """Orientation of plain numpy sensor arrays (the form ``vqf.offlineVQF`` and ``ahrs`` take).
+
+    Parameters
+    ----------
+    name : str
+        ``"EKF"``, ``"GRD"`` or ``"VQF"`` (``"EKF6"`` etc. also accepted, with ``mag=None``).
+    gyr : (N, 3) array_like
+        Gyroscope, rad/s, body FLU.
+    acc : (N, 3) array_like
+        Accelerometer (specific force), m/s^2, body FLU (+9.81 on the up axis at rest).
+    mag : (N, 3) array_like, optional
+        Magnetometer, uT, body FLU; None runs the 6-axis variant (no magnetic heading).
+    rate_hz : float
+        Sampling rate, Hz (samples are uniformly spaced).
+    **gains
+        Keys of the filter's config (:class:`GRDConfig` ``beta``, :class:`EKFConfig`
+        ``acc_noise``, :class:`VQFConfig` ``tau_acc_s``, ...); defaults otherwise.
+
+    Returns
+    -------
+    np.ndarray
+        (N, 4) quaternions ``[w, x, y, z]`` body -> world ENU, unit norm, ``w >= 0``;
+        the same as ``run_filter(name, marg, cfg).quat_wxyz``.
+
+    Raises
+    ------
+    ConfigError
+        Unknown filter name or gain, bad gain value, bad rate.
+    DataError
+        Arrays of the wrong shape or non-finite everywhere.
+    """
+    six = name.endswith("6")
+    base = name[:-1] if six else name
+    if base not in ("EKF", "GRD", "VQF") or (six and name not in FILTERS):
+        raise ConfigError(f"unknown filter {name!r} (valid: EKF, GRD, VQF; mag=None gives the 6-axis variant)")
+    if six and mag is not None:
+        raise ConfigError(f"{name} is the 6-axis variant: pass mag=None or use {base!r}")
+    try:
+        rate = float(rate_hz)
+    except (TypeError, ValueError):
+        raise ConfigError(f"rate_hz must be a number, got {rate_hz!r}") from None
+    if not (np.isfinite(rate) and rate > 0):
+        raise ConfigError(f"rate_hz must be positive and finite, got {rate_hz!r}")
+    kinds = {"EKF": EKFConfig, "GRD": GRDConfig, "VQF": VQFConfig}
+    cfg = from_dict(kinds[base], gains, f"{base} gains")
+    acc = np.asarray(acc, dtype=np.float64)
+    marg = MargRecord(t_s=np.arange(acc.shape[0] if acc.ndim else 0) / rate, acc_mps2=acc,
+                      gyr_rads=np.asarray(gyr, dtype=np.float64),
+                      mag_uT=None if mag is None else np.asarray(mag, dtype=np.float64), rate_hz=rate,
+                      source="arrays")
+    return run_filter(base if mag is not None else base + "6", marg, cfg).quat_wxyz
 
 
 def make_filter(name: str, rate_hz: float, cfg=None, q0_wxyz=None):

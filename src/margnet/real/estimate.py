@@ -31,6 +31,10 @@ Steps:
 
 Outputs (``out_dir``): ``estimate.csv``, ``estimate.h5`` (same arrays with units, plus config,
 model, code version), ``trajectory.tum`` (``t x y z qx qy qz qw``), ``estimate.png``.
+
+One code path: :func:`estimate_log` reads the log (step 1) and hands the record to
+:func:`estimate_record` (steps 2-5), which is also ``margnet.Estimator.estimate(record)``
+(:mod:`margnet.real.estimator`) and returns an :class:`~margnet.core.records.EstimateRecord`.
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ import numpy as np
 from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import GRAVITY_MPS2
-from margnet.core.records import MargRecord
+from margnet.core.records import EstimateRecord, MargRecord
 from margnet.features import channels as ch
 from margnet.metrics.integration import double_integrate
 
@@ -226,38 +230,45 @@ def _prepare(rec: MargRecord, cfg_rate: float | None, path) -> tuple[MargRecord,
     return m, info
 
 
-def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, states=None, index: int = 1) -> dict:
-    """Run ``model`` on ``log``; returns arrays (``t_s``, ``acc_mps2``, ``vel_mps``, ``pos_m``, ``quat_wxyz``,
-    ``window``, ``rest``) and ``meta``.
+def _needs_mag(toks) -> bool:
+    return "Mag" in toks or any(t[:3] in ("EKF", "GRD", "VQF") for t in toks)
+
+
+def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, states=None, *, log=None,
+                    index: int = 1, t0: float | None = None) -> EstimateRecord:
+    """Run ``model`` on one MARG record (steps 2-5 of the module docstring).
 
     Parameters
     ----------
-    log : log file (any reader of :mod:`margnet.io.logs`)
-    model : Estimator or model file
-    mapping : generic mapping (path or LogMapping), optional
+    model : Estimator (or a subclass) with a channel spec
+    rec : MargRecord, SI units, body FLU (e.g. from :func:`margnet.io.logs.read_log`)
+    cfg : EstimateConfig
     states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)``, optional
-    index : 1-based log index in multi-log files
+    log, index : the file the record was read from and its 1-based log index (recorded in ``meta``;
+        default: ``rec.source``)
+    t0 : ``time.perf_counter()`` at the start of the job (``meta["wall_s"]``), default now
     """
     from margnet.filters import run_filter
-    from margnet.io.logs import read_log
-    from margnet.nn import Estimator
     from margnet.real.inputs import model_channels, model_dataset_config, model_tokens, predict_arrays
 
     cfg = cfg or EstimateConfig()
-    t0 = time.perf_counter()
-    est = model if isinstance(model, Estimator) else Estimator.load(model)
+    t0 = time.perf_counter() if t0 is None else t0
+    est = model
+    where = log if log is not None else (rec.source or None)
     toks = model_tokens(est)
+    if rec.mag_uT is None and _needs_mag(toks):
+        raise DataError(f"missing channel 'mag': the model's channels {est.spec} need a magnetometer, "
+                        f"the record has none", where)
     dcfg, dinfo = model_dataset_config(est)
-    needs_mag = "Mag" in toks or any(t[:3] in ("EKF", "GRD", "VQF") for t in toks)
-    rec = read_log(log, mapping, index=index, required=("acc", "gyr", "mag") if needs_mag else ("acc", "gyr"))
     rate = dcfg.rate_hz if dcfg.rate_hz is not None else None
     if rate is None:
         raise ConfigError("the model's dataset config gives a decimation factor but no NN rate; a log needs a rate")
-    m, pinfo = _prepare(rec, rate, log)
+    m, pinfo = _prepare(rec, rate, where)
     att = next((f for f in ("EKF", "GRD", "VQF") if any(t.startswith(f) for t in toks)), None)
     extra = [] if att else (["EKFq"] if m.mag_uT is not None else [])
-    arrs, dcfg, _ = model_channels(est, m, extra_tokens=extra, path=log, where=f"log {Path(log).name}")
-    acc = predict_arrays(est, arrs, log)
+    label = f"log {Path(log).name}" if log is not None else f"record {rec.source or ''}".strip()
+    arrs, dcfg, _ = model_channels(est, m, extra_tokens=extra, path=where, where=label)
+    acc = predict_arrays(est, arrs, where)
     t = np.round(arrs["t_s"] - arrs["t_s"][0], 9)  # ns: no float noise such as 0.009999... in the CSV
     if att or extra:
         quat = arrs[f"{att or 'EKF'}q"]
@@ -279,7 +290,8 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
         rest = None
     vel, pos, win = integrate_windows(t, acc, rest=rest, starts=starts, p0=cfg.p0_m, v0=cfg.v0_mps)
     meta = {
-        "format": FORMAT, "log": str(log), "log_index": index, "source": rec.source, "model": str(est.path),
+        "format": FORMAT, "log": str(log) if log is not None else rec.source, "log_index": index,
+        "source": rec.source, "model": str(est.path) if est.path is not None else "",
         "spec": est.spec, "columns": ch.columns(est.spec), "rate_hz": float(rate), "attitude": att_name,
         "has_mag": m.mag_uT is not None, "reset": "states" if starts else cfg.reset,
         "windows": int(win.max() + 1) if win.size else 0, "rest_fraction": float(np.mean(win < 0)),
@@ -287,12 +299,40 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
         "prepare": pinfo, "duration_s": float(t[-1]), "samples": int(t.shape[0]),
         "wall_s": time.perf_counter() - t0,
     }
-    return {"t_s": t, "acc_mps2": acc, "vel_mps": vel, "pos_m": pos, "quat_wxyz": quat, "window": win,
-            "rest": win < 0 if rest is not None else np.zeros(t.shape[0], dtype=bool), "meta": meta}
+    return EstimateRecord(t_s=t, acc_mps2=acc, vel_mps=vel, pos_m=pos, quat_wxyz=quat, window=win,
+                          rest=win < 0 if rest is not None else np.zeros(t.shape[0], dtype=bool), meta=meta)
 
 
-def write_outputs(res: dict, out_dir, plot: bool = True) -> dict[str, str]:
-    """``estimate.csv``, ``estimate.h5``, ``trajectory.tum`` (and ``estimate.png``) in ``out_dir``, atomically."""
+def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, states=None, index: int = 1) -> dict:
+    """Read ``log`` and run ``model`` on it (:func:`estimate_record`); returns its fields as a dict:
+    ``t_s``, ``acc_mps2``, ``vel_mps``, ``pos_m``, ``quat_wxyz``, ``window``, ``rest`` and ``meta``.
+
+    Parameters
+    ----------
+    log : log file (any reader of :mod:`margnet.io.logs`)
+    model : Estimator or model file
+    mapping : generic mapping (path or LogMapping), optional
+    states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)``, optional
+    index : 1-based log index in multi-log files
+    """
+    from margnet.io.logs import read_log
+    from margnet.nn import Estimator
+    from margnet.real.inputs import model_tokens
+
+    t0 = time.perf_counter()
+    est = model if isinstance(model, Estimator) else Estimator.load(model)
+    need = ("acc", "gyr", "mag") if _needs_mag(model_tokens(est)) else ("acc", "gyr")
+    rec = read_log(log, mapping, index=index, required=need)
+    return estimate_record(est, rec, cfg, states, log=log, index=index, t0=t0).to_dict()
+
+
+def write_outputs(res: dict | EstimateRecord, out_dir, plot: bool = True) -> dict[str, str]:
+    """``estimate.csv``, ``estimate.h5``, ``trajectory.tum`` (and ``estimate.png``) in ``out_dir``, atomically.
+
+    ``res``: :func:`estimate_log`'s dict or an :class:`~margnet.core.records.EstimateRecord`.
+    """
+    if isinstance(res, EstimateRecord):
+        res = res.to_dict()
     from margnet.core.provenance import atomic_path, code_version
     from margnet.io.h5 import h5_create, put, put_json_attr
     from margnet.metrics.trajectory import write_tum
