@@ -20,7 +20,7 @@ bias ``b`` (rad/s).
 The 6-row update is computed as two 3-row updates, accelerometer then magnetometer, both
 linearised at the predicted state; with a block-diagonal ``Sigma_R`` that is algebraically
 the joint update of eq. (5) (tested against a direct 6-row implementation) and needs only
-3x3 inverses, which is what makes >= 1 M samples/s possible.
+3x3 inverses (throughput: docs/filters.md, Benchmark).
 
 The noise defaults are the result of ``margnet filters tune`` on simulated data
 (docs/filters.md). They are per-sample quantities: at another sampling rate the same

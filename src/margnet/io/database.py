@@ -14,9 +14,9 @@ Every dataset is float64 and carries a ``unit`` attribute. Scenario names are
 generation order. Files are written atomically and hold no timestamps, so the same
 scenarios give the same bytes.
 
-:class:`DatabaseWriter` streams scenarios into the file one at a time (the paper-scale
-database is ~0.7 GB, too much to hold in memory at once); :func:`write_database` is the
-one-call form.
+:class:`DatabaseWriter` streams scenarios into the file one at a time (a paper-scale
+database is too large to hold in memory at once; its size is in docs/sim.md);
+:func:`write_database` is the one-call form.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ class LMConfig:
     samples per Jacobian chunk (0 = 2048 on CPU, 16384 on CUDA); ``device`` is
     ``auto``/``cpu``/``cuda``. On CPU the ``J^T J`` products of large nets run in OpenBLAS
     ``dsyrk`` with its own threads (``OPENBLAS_NUM_THREADS``) while torch is kept to one
-    thread: two spinning thread pools on the same cores slowed ``dsyrk`` 3x (measured).
+    thread: two spinning thread pools on the same cores slow ``dsyrk`` down (docs/nn.md).
     ``subsample = k`` trains on every k-th training sample only (1 = all, as MATLAB): the
     epoch cost is proportional to the samples, and 175 000 samples over-determine 2567
     parameters many times (docs/nn.md has the measured effect on quality).
@@ -56,7 +56,7 @@ class FastConfig:
     Adam/L-BFGS ones run on ``device`` ("auto" = LM's choice for "lm", CPU otherwise).
     ``threads`` is torch's intra-op thread count while training (restored afterwards);
     1 by default: mini-batch ops are too small to share, and on a busy 2-core machine two
-    threads made an epoch 4x slower (measured: 1.7 vs 6.5 s per 175 000 samples).
+    threads made an epoch slower (docs/nn.md).
     """
 
     method: Literal["adam", "lm", "lbfgs"] = "adam"

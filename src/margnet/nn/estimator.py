@@ -132,7 +132,7 @@ class Estimator:
         ----------
         X : raw channels in the model's column order (``self.columns``)
         seg : (N,) scenario ids; delays (FTDNN) never cross a change of ``seg``
-        dtype : compute type; float32 roughly doubles the throughput (~1e-6 relative error)
+        dtype : compute type; float32 is faster (docs/nn.md), ~1e-6 relative error
         batch : samples per batch of the forward pass
         """
         X = np.asarray(X)

@@ -1,8 +1,7 @@
 """The fast trainer (default for sweeps): Adam, or subsampled LM, or L-BFGS.
 
-Measured on the paper-scale dataset over 5 seeds (docs/nn.md), Adam and LM on every 8th
-training sample end at the same test r(A) (0.9693 +- 0.0058 vs 0.9691 +- 0.0034) and Adam
-needs 2.5x less time (48 vs 124 s per network), so Adam is the default.
+Adam is the default: on the paper-scale dataset it ends at the test r(A) of LM on every
+8th training sample in less time per network (figures over 5 seeds: docs/nn.md, Measured).
 ``method = "lm"`` runs :mod:`margnet.nn.lm` (``trainlm``) on every ``subsample``-th
 training sample: the LM epoch cost scales with the samples, while 22 000 samples still
 over-determine CFNN2H34's 2567 parameters 25 times.

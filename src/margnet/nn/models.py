@@ -165,11 +165,11 @@ class Network:
         out = np.empty((N, self.n_out), dtype=dtype)
         # All sources live side by side in one buffer S = [u | t1 | t2 | ...]: a cascade
         # layer's sources are then a prefix of S and each layer is one GEMM against its
-        # stacked weights [IW_m, LW_m,1, ...]^T (25 % faster than a GEMM per weight, measured).
+        # stacked weights [IW_m, LW_m,1, ...]^T (faster than a GEMM per weight; docs/nn.md).
         # Hidden layers store t = tanh(z / 2), since logsig(z) = (1 + t) / 2: the halvings and
         # the affine map are folded into the weights (W_l -> W_l / 2 on t-sources plus a bias
         # term, everything / 2 for hidden targets), so a layer costs a GEMM, a bias add and a
-        # tanh -- numpy's tanh is SIMD-vectorised, scipy's expit was ~10x slower (measured).
+        # tanh -- numpy's tanh is SIMD-vectorised, faster than scipy's expit (docs/nn.md).
         sizes = [*self.arch.hidden, self.n_out]
         offs = np.cumsum([self.n_in, *sizes])
         layers = []

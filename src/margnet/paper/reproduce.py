@@ -36,8 +36,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
         # 900 s of maneuvers (30 scenarios of 20-40 s), not the sim's 300-s quick database:
         # with 300 s (15 scenarios, 2 in the test split) a network sees too few headings and
-        # flights to generalise (CFNN2H34 test r(A) 0.37 vs 0.93 with 900 s, measured), so
-        # the demo would only show split luck. Still < 10 min on 2 cores.
+        # flights to generalise (docs/evaluate.md), so the demo would only show split luck.
         "sim": {"total_duration_s": 900.0, "min_scenarios": 30, "duration_range_s": [20.0, 40.0]},
         "experiment": {"repeats": 1, "hidden_step": 20, "rate_divisors": [50, 25, 10, 4],
                        "channel_hidden": [15],

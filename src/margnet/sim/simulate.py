@@ -271,7 +271,7 @@ def run_simulation(cfg: SimConfig, seed: int, out: str | Path, *, workers: int |
     cfg = cfg.resolved()
     tasks = plan(cfg, seed, trajectories)
     if workers is None:
-        # a spawned worker costs ~1-2 s of imports; below ~10 min of data one process is faster
+        # one worker per 600 s of data: a spawned worker's start-up outweighs a smaller share (docs/sim.md)
         total = sum(t.duration_s for t in tasks)
         workers = min(os.cpu_count() or 1, max(1, math.ceil(total / 600.0)))
     workers = max(1, min(int(workers), len(tasks)))
