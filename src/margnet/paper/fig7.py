@@ -167,12 +167,15 @@ def plot_fig7(path, t, pb, pc, vb, vc, fs, m: dict, title: str, cfg: Fig7Config)
 
     fig, axs = plt.subplots(2, 2, figsize=(14, 8), constrained_layout=True)
     cols = ("tab:blue", "tab:orange", "tab:green")
-    ax = axs[0, 0]
-    for k, ax_name in enumerate("XYZ"):
-        ax.plot(t, pb[:, k], color=cols[k], lw=0.8, label=f"{ax_name}b")
-        ax.plot(t, pc[:, k], color=cols[k], lw=0.8, ls="--", label=f"{ax_name}c")
-    ax.set(xlabel="t (s)", ylabel="position (m)", title="(A) rough position: original (b) vs modelled (c)")
-    ax.legend(ncol=3, fontsize=7)
+
+    def original_vs_modelled(ax, b, c, prefix, ylabel, title):
+        for k, ax_name in enumerate("XYZ"):
+            ax.plot(t, b[:, k], color=cols[k], lw=0.8, label=f"{prefix}{ax_name}b")
+            ax.plot(t, c[:, k], color=cols[k], lw=0.8, ls="--", label=f"{prefix}{ax_name}c")
+        ax.set(xlabel="t (s)", ylabel=ylabel, title=title)
+        ax.legend(ncol=3, fontsize=7)
+
+    original_vs_modelled(axs[0, 0], pb, pc, "", "position (m)", "(A) rough position: original (b) vs modelled (c)")
     ax = axs[0, 1]
     step = max(1, pb.shape[0] // 20000)
     for k, ax_name in enumerate("XYZ"):
@@ -182,12 +185,7 @@ def plot_fig7(path, t, pb, pc, vb, vc, fs, m: dict, title: str, cfg: Fig7Config)
     ax.set(xlabel="original (m)", ylabel="modelled (m)",
            title=f"(B) r = {m['r']['A']:.3f}, rms = {m['rms_m']['A']:.3g} m, N = {m['n']}")
     ax.legend(markerscale=8, fontsize=7)
-    ax = axs[1, 0]
-    for k, ax_name in enumerate("XYZ"):
-        ax.plot(t, vb[:, k], color=cols[k], lw=0.8, label=f"V{ax_name}b")
-        ax.plot(t, vc[:, k], color=cols[k], lw=0.8, ls="--", label=f"V{ax_name}c")
-    ax.set(xlabel="t (s)", ylabel="velocity (m/s)", title="(C) rough velocity")
-    ax.legend(ncol=3, fontsize=7)
+    original_vs_modelled(axs[1, 0], vb, vc, "V", "velocity (m/s)", "(C) rough velocity")
     ax = axs[1, 1]
     nper = int(round(cfg.spec_window_s * fs))
     rows, labels = [], []
