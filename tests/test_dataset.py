@@ -28,7 +28,7 @@ from margnet.features import channels as ch
 from margnet.features.compute import process_scenario
 from margnet.features.imuf import decimate, imuf
 from margnet.filters import run_filter
-from margnet.io.database import write_database
+from margnet.io.database import open_database, write_database
 
 
 def analytic_scenario(name: str, seconds: float, rng, rate: float = 1000.0, kind: str = "test",
@@ -210,10 +210,15 @@ def test_build_and_read_back(tiny_db, built):
     assert ds.attrs["source_db"] == str(tiny_db) and ds.attrs["code_version"]
     assert ds.config["rate_hz"] == 100.0 and ds.config["filters"] == []
     assert from_dict(DatasetConfig, ds.config) == DatasetConfig(filters=[])  # the record is a loadable config
-    assert ds.tokens == ["Acc", "Gyr", "Mag", "ANGe", "ANGq", "IMUf"]
+    # the simulated barometer travels as the Baro channel (Z fusion of the default estimator)
+    assert ds.tokens == ["Acc", "Gyr", "Mag", "ANGe", "ANGq", "IMUf", "Baro"]
     with h5py.File(out) as f:
         assert f["scenarios/000_test/Acc"].attrs["unit"] == "m/s2"
+        assert f["scenarios/000_test/Baro"].attrs["unit"] == "m"
         assert f["scenarios/000_test/IMUf"].attrs["unit"] == "m/s2,rad/s,m/s2,m/s3"
+    with open_database(tiny_db) as db:
+        raw = db.load("000_test").marg.baro_m
+    np.testing.assert_allclose(ds.scenario("000_test")["Baro"][:, 0], raw.reshape(-1, 10).mean(axis=1), rtol=1e-12)
 
 
 def test_arrays_contract(built):
@@ -236,6 +241,8 @@ def test_arrays_contract(built):
     np.testing.assert_array_equal(Xo, X[:, [3, 4, 5, 0, 1, 2]])
     with pytest.raises(DataError, match="lacks channel 'EKFe'"):
         ds.arrays("AccEKFe", "train")
+    Xb, _, _ = ds.arrays("Baro", "test")
+    assert Xb.shape == (ds.n_samples("test"), 1)
     with pytest.raises(ConfigError, match="unknown split"):
         ds.arrays("Acc", "training")
 

@@ -7,6 +7,7 @@ A spec is a concatenation of channel *tokens* in any order, each at most once::
     EKFq GRDq VQFq ANGq    quaternions [w, x, y, z] (w >= 0) of a filter / of the truth
     EKFa GRDa VQFa         external acceleration of a filter, world ENU (eq. 7, m/s^2)
     IMUf                   the four features of Table 5 (:mod:`margnet.features.imuf`)
+    Baro                   barometric altitude (m), where the record has a barometer
 
 ``ANG`` is the ground-truth orientation (the paper's reference networks).
 Tokens are case-sensitive and prefix-free, so a spec has exactly one parse.
@@ -39,6 +40,7 @@ TOKENS: dict[str, tuple[str, ...]] = {
     "VQFe": ("VqfX", "VqfY", "VqfZ"),
     "VQFq": ("VqfQW", "VqfQX", "VqfQY", "VqfQZ"),
     "VQFa": ("VqfAX", "VqfAY", "VqfAZ"),
+    "Baro": ("BaroZ",),
 }
 
 #: Units of each token's columns (SI, as stored; see docs/dataset.md for GYRmag).
@@ -48,6 +50,7 @@ UNITS: dict[str, str] = {
     "EKFq": "1", "GRDq": "1", "VQFq": "1", "ANGq": "1",
     "EKFa": "m/s2", "GRDa": "m/s2", "VQFa": "m/s2",
     "IMUf": "m/s2,rad/s,m/s2,m/s3",
+    "Baro": "m",
 }
 
 #: Column name -> (token, component index); every column name is unique across tokens.

@@ -214,13 +214,17 @@ def _check_time(t: np.ndarray, rate_hz: float, where: str, path) -> None:
                         f"{rate_hz:g} Hz (gap or wrong rate)", path)
 
 
-def _sensor_channels(rs: Resampler, t: np.ndarray, acc, gyr, mag, cfg: ChannelConfig, filters, source: str):
-    """``t_s``, ``Acc``, ``Gyr``, ``Mag`` (when given), ``IMUf`` and the filters' channels at the NN rate."""
+def _sensor_channels(rs: Resampler, t: np.ndarray, acc, gyr, mag, cfg: ChannelConfig, filters, source: str,
+                     baro=None):
+    """``t_s``, ``Acc``, ``Gyr``, ``Mag`` / ``Baro`` (when given), ``IMUf`` and the filters' channels at the NN rate."""
     acc, gyr = rs.apply(acc), rs.apply(gyr)
     mag = None if mag is None else rs.apply(mag)
     out: dict[str, np.ndarray] = {"t_s": rs.times(t), "Acc": acc, "Gyr": gyr}
     if mag is not None:
         out["Mag"] = mag
+    if baro is not None:
+        # the same anti-alias filter as the sensors, so altitude and acceleration share one delay
+        out["Baro"] = rs.apply(np.asarray(baro, dtype=np.float64).reshape(-1, 1))
     out["IMUf"] = imuf(acc, gyr, rs.rate_hz, cfg.imuf_window)
     if filters:
         marg = MargRecord(t_s=out["t_s"], acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rs.rate_hz, source=source)
@@ -322,8 +326,14 @@ def process_scenario(scn: Scenario, factor: int, cfg: ChannelConfig, raw_rate_hz
 
     rs = Resampler(raw_rate_hz, raw_rate_hz / factor, factor=factor, antialias=cfg.antialias,
                    butter_order=cfg.butter_order, butter_cutoff=cfg.butter_cutoff)
+    baro = None
+    if mg.baro_m is not None:
+        if np.shape(mg.baro_m) != (n,):
+            raise DataError(f"{where}: baro has shape {np.shape(mg.baro_m)}, expected ({n},)", path)
+        check_finite(f"{where} baro", mg.baro_m, path)
+        baro = mg.baro_m
     out: dict[str, np.ndarray] = _sensor_channels(rs, t, mg.acc_mps2, mg.gyr_rads, mg.mag_uT, cfg, cfg.filters,
-                                                  f"{scn.name} decimated by {factor}")
+                                                  f"{scn.name} decimated by {factor}", baro)
     out.update(_truth_channels(rs, tr))
     return _finish(out, rs.n_out(n), where, path)
 
@@ -386,8 +396,16 @@ def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: T
                 raise DataError(f"missing channel 'mag': {need[0]} needs a magnetometer, the log has none", path)
         if truth is None and any(x.startswith("ANG") for x in tokens):
             raise DataError("channels ANGe / ANGq need the true orientation, which a log does not have", path)
+        if "Baro" in tokens and marg.baro_m is None:
+            raise DataError("missing channel 'baro': the Baro channel needs a barometer, the log has none", path)
+    baro = None
+    if marg.baro_m is not None and (tokens is None or "Baro" in tokens):
+        if np.shape(marg.baro_m) != (n,):
+            raise DataError(f"{where}: baro has shape {np.shape(marg.baro_m)}, expected ({n},)", path)
+        check_finite(f"{where} baro", marg.baro_m, path)
+        baro = marg.baro_m
     out = _sensor_channels(rs, t, marg.acc_mps2, marg.gyr_rads, marg.mag_uT, cfg, filters,
-                           f"{marg.source or where} at {rs.rate_hz:g} Hz")
+                           f"{marg.source or where} at {rs.rate_hz:g} Hz", baro)
     if truth is not None:
         for k in ("acc_mps2", "pos_m", "vel_mps"):
             a = getattr(truth, k)
