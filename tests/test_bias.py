@@ -110,3 +110,22 @@ def test_configs_are_checked():
         BiasConfig(tau_s=0.0)
     with pytest.raises(ConfigError, match="sigma_baro_m"):
         BaroConfig(sigma_baro_m=float("nan"))
+
+
+def test_correct_channels_uses_the_filter_attitude_and_baro():
+    from margnet.features.bias import correct_channels
+
+    rng = np.random.default_rng(5)
+    _, q, a_true, f, g, _ = _record(3.0, 20.0, rng)
+    est = a_true + np.array([0.0, 0.0, 0.3])
+    chans = {"Acc": f, "Gyr": g, "GRDq": q, "GRDa": est}
+    direct, _, _ = bias_correct(est, q, f, g, RATE, BiasConfig())
+    np.testing.assert_array_equal(correct_channels(chans, "GRDa", RATE, BiasConfig(), BaroConfig()), direct)
+    # a barometer that reads the true altitude (here: constant, the truth has no net climb) adds Z fusion
+    chans["Baro"] = np.full((len(est), 1), 5.0)
+    fused = correct_channels(chans, "GRDa", RATE, BiasConfig(mode="off"), BaroConfig())
+    assert np.abs(fused[-200:, 2] - a_true[-200:, 2]).mean() < np.abs(est[-200:, 2] - a_true[-200:, 2]).mean()
+    with pytest.raises(DataError, match="'EKFq' is missing"):
+        correct_channels(chans, "EKFa", RATE)
+    with pytest.raises(ConfigError, match="acceleration token"):
+        correct_channels(chans, "GRDq", RATE)

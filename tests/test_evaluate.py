@@ -79,7 +79,7 @@ def test_corrected_baselines_are_added_with_suffix():
     bias = np.array([0.0, 0.0, 0.2])
     ds = FakeDataset({f"s{i}": _scenario(30.0, rng) for i in range(2)}, bias)
     ev = evaluate_dataset(ds, None, None, "test", WindowConfig(n_windows=10),
-                          corrected={"+bias": lambda sc, a: a - bias})
+                          corrected={"+bias": lambda sc, name, a: a - bias})
     assert ev.model is None
     assert ev.baselines["GRDa+bias"]["pos_err_m"]["10"] == pytest.approx([0, 0, 0], abs=1e-2)
     assert ev.baselines["GRDa"]["pos_err_m"]["10"][2] == pytest.approx(0.2 * 100 / 2, abs=1e-2)
@@ -112,7 +112,7 @@ def test_cli_evaluate_json_contract(tmp_path, capsys):
     assert rc == 0
     doc = json.loads(js.read_text())
     assert doc["split"] == "test" and doc["windows"] == 5
-    assert set(doc["baselines"]) == {"EKFa", "GRDa", "VQFa"}
+    assert set(doc["baselines"]) == {"EKFa", "GRDa", "VQFa", "EKFa+bias", "GRDa+bias", "VQFa+bias"}
     for row in [doc["model"], *doc["baselines"].values()]:
         assert set(row["r"]) == {"X", "Y", "Z", "A"}
         assert all(len(v) == 3 and min(v) >= 0 for v in row["pos_err_m"].values())

@@ -18,7 +18,10 @@ from margnet.cli.common import json_option
 def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
     """Per-axis r and median position error after 5, 10, 15 s for MODEL and EKFa, GRDa, VQFa.
 
-    Every method is integrated from the true initial state over the same windows. With
+    Every method is integrated from the true initial state over the same windows. The
+    ``<filter>+bias`` rows are the plain filters with the default estimator's bias handling
+    (hover calibration, and barometer fusion for Z where the dataset has a Baro channel), so
+    the network's gain is separated from the calibration's. With
     --json writes ``{"split", "windows", "model": ROW, "baselines": {name: ROW}}`` where
     ``ROW = {"r": {"X","Y","Z","A"}, "pos_err_m": {"5": [x,y,z], "10": [...], "15": [...]}}``.
 
@@ -28,6 +31,7 @@ def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import Dataset
     from margnet.features import channels as ch
+    from margnet.features.bias import BaroConfig, BiasConfig, correct_channels
     from margnet.metrics.evaluate import evaluate_dataset, format_rows
     from margnet.metrics.integration import WindowConfig
     from margnet.nn import Estimator
@@ -37,7 +41,13 @@ def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
         raise ModelFileError("model records no channel spec, so its dataset columns are unknown", model_path)
     est.check_columns(ch.columns(est.spec), model_path)
     ds = Dataset.open(dataset_path)
-    ev = evaluate_dataset(ds, est.predict, est.spec, split, WindowConfig(n_windows=n_windows, seed=seed))
+    bias, baro = BiasConfig(), BaroConfig()
+
+    def handled(sc, name, a):
+        return correct_channels(sc, name, ds.rate_hz, bias, baro)
+
+    ev = evaluate_dataset(ds, est.predict, est.spec, split, WindowConfig(n_windows=n_windows, seed=seed),
+                          corrected={"+bias": handled})
     for line in format_rows(ev):
         click.echo(line)
     if json_path:

@@ -325,3 +325,40 @@ def baro_fuse_z(acc_z_mps2, baro_m, rate_hz: float, cfg: BaroConfig | None = Non
         return a.copy(), a.copy()
     bias = _baro_kernel(a, b, 1.0 / rate_hz, cfg.sigma_baro_m**2, cfg.sigma_acc_mps2**2, cfg.q_bias)
     return a - bias, bias
+
+
+def correct_channels(channels, token: str, rate_hz: float, bias: BiasConfig | None = None,
+                     baro: BaroConfig | None = None, acc_world_mps2=None) -> np.ndarray:
+    """Bias handling of a filter's world-frame acceleration, from a record's NN-rate channels.
+
+    Parameters
+    ----------
+    channels : mapping token -> array
+        ``Acc``, ``Gyr`` (N, 3), the filter's quaternion ``<F>q`` (N, 4) and, for baro fusion,
+        ``Baro`` (N, 1) m; e.g. ``Dataset.scenario(name)`` or :func:`record_channels` output.
+    token : str
+        The filter acceleration channel, e.g. ``"GRDa"`` (its attitude is ``GRDq``).
+    rate_hz : float
+        NN rate (Hz).
+    bias : BiasConfig
+        Calibration settings (``mode="off"`` for none).
+    baro : BaroConfig or None
+        Fuse ``Baro`` into Z when given and the channels have it.
+    acc_world_mps2 : array_like (N, 3), optional
+        The estimate to correct (default ``channels[token]``).
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        The corrected world-frame acceleration (m/s^2).
+    """
+    if len(token) != 4 or token[3] != "a":
+        raise ConfigError(f"bias handling needs a filter acceleration token such as GRDa, got {token!r}")
+    for need in ("Acc", "Gyr", token[:3] + "q"):
+        if need not in channels:
+            raise DataError(f"bias handling of {token}: channel {need!r} is missing")
+    a = channels[token] if acc_world_mps2 is None else acc_world_mps2
+    out, _, _ = bias_correct(a, channels[token[:3] + "q"], channels["Acc"], channels["Gyr"], rate_hz, bias)
+    if baro is not None and "Baro" in channels:
+        out[:, 2] = baro_fuse_z(out[:, 2], np.asarray(channels["Baro"])[:, 0], rate_hz, baro)[0]
+    return out

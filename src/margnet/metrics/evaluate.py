@@ -118,7 +118,7 @@ def evaluate_dataset(
     split: str = "test",
     cfg: WindowConfig | None = None,
     baselines: Sequence[str] = FILTER_BASELINES,
-    corrected: Mapping[str, Callable[[Mapping[str, np.ndarray], np.ndarray], np.ndarray]] | None = None,
+    corrected: Mapping[str, Callable[[Mapping[str, np.ndarray], str, np.ndarray], np.ndarray]] | None = None,
 ) -> EvaluationRows:
     """Rows of a model and of the filter baselines on a dataset split.
 
@@ -136,7 +136,7 @@ def evaluate_dataset(
         Integration windows.
     baselines : sequence of str
         Filter channels to report (skipped where the dataset lacks them).
-    corrected : mapping suffix -> callable ``(scenario arrays, acc (N, 3)) -> acc (N, 3)``
+    corrected : mapping suffix -> callable ``(scenario arrays, baseline name, acc (N, 3)) -> acc (N, 3)``
         Post-processing applied to every baseline, reported as ``"<baseline><suffix>"``
         (e.g. ``{"+bias": ...}``), so that the gain of a network is separated from the
         gain of a calibration step applied to the plain filter.
@@ -157,7 +157,7 @@ def evaluate_dataset(
         estimates[b] = {n: scen[n][b] for n in names}
     for suffix, fn in (corrected or {}).items():
         for b in present:
-            estimates[b + suffix] = {n: np.asarray(fn(scen[n], scen[n][b]), dtype=np.float64) for n in names}
+            estimates[b + suffix] = {n: np.asarray(fn(scen[n], b, scen[n][b]), dtype=np.float64) for n in names}
     rows, n_windows = rows_for(scen, estimates, cfg)
     model = rows.pop("model", None)
     cfg = cfg or WindowConfig()
