@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import ast
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +18,9 @@ PKG = Path(margnet.__file__).parent
 LAYERS = ["core", "io", "trajectories", "sim", "filters", "features", "dataset", "nn", "export",
           "metrics", "real", "paper", "cli"]
 RANK = {name: i for i, name in enumerate(LAYERS)}
+#: Libraries loaded only by the functions that need them (function-level imports, marked ``# lazy:``),
+#: so that ``margnet --help`` and plain package imports stay fast.
+HEAVY = ("torch", "dask", "distributed", "matplotlib", "onnx", "onnxruntime")
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -87,3 +93,21 @@ def test_layering_check_catches_an_upward_import(tmp_path):
         assert RANK[_stage(found[0])] > RANK["io"]
     finally:
         fake.unlink()
+
+
+def test_package_imports_load_no_heavy_library():
+    # the front door, the CLI and every stage package's __init__, in one fresh interpreter; which of
+    # them pulled a heavy library is reported per package (resolving the front door's names is
+    # checked by tests/test_front_door.py::test_import_margnet_is_light)
+    packages = ["margnet", "margnet.cli", *(f"margnet.{stage}" for stage in LAYERS if stage != "cli")]
+    code = ("import importlib, json, sys\n"
+            f"heavy, pulled = {HEAVY!r}, {{}}\n"
+            f"for name in {packages!r}:\n"
+            "    before = {m for m in heavy if m in sys.modules}\n"
+            "    importlib.import_module(name)\n"
+            "    pulled[name] = sorted(m for m in heavy if m in sys.modules and m not in before)\n"
+            "print(json.dumps(pulled))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    pulled = json.loads(out)
+    assert list(pulled) == packages
+    assert {name: mods for name, mods in pulled.items() if mods} == {}

@@ -13,6 +13,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from margnet import __version__
+from margnet.core.config import to_dict
 
 
 @lru_cache(maxsize=1)
@@ -35,8 +36,6 @@ def code_version() -> str:
 
 def config_hash(obj) -> str:
     """Short SHA-256 of the canonical JSON of ``obj`` (dict or config dataclass)."""
-    from margnet.core.config import to_dict
-
     d = obj if isinstance(obj, dict) else to_dict(obj)
     s = json.dumps(d, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(s.encode()).hexdigest()[:16]

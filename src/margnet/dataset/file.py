@@ -168,13 +168,13 @@ class Dataset:
 
     def table(self, spec: str, split: str | Sequence[str] = "train") -> ChannelTable:
         """:meth:`arrays` as a :class:`~margnet.core.records.ChannelTable` (columns, units, rate, provenance)."""
-        from margnet.dataset.table import channel_table
+        from margnet.dataset.table import channel_table  # lazy: table imports file_sha256 from here (cycle)
 
         return channel_table(self, spec, split)
 
     def provenance(self) -> DatasetSource:
         """:class:`~margnet.core.records.DatasetSource` of this file (path, sha256, rate, config, samples)."""
-        from margnet.dataset.table import dataset_source
+        from margnet.dataset.table import dataset_source  # lazy: table imports file_sha256 from here (cycle)
 
         return dataset_source(self)
 

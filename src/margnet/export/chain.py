@@ -24,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from margnet.core.config import from_dict
+from margnet.core.config import from_dict, load_config
 from margnet.core.errors import ConfigError
 from margnet.core.provenance import code_version
+from margnet.dataset import Dataset, DatasetConfig
 from margnet.export.c_model import CModel
 from margnet.export.csource import ExportError, c_array, flit, render, render_lines, template
 from margnet.features import channels as ch
+from margnet.features.imuf import antialias_sos
 from margnet.nn.estimator import Estimator
 
 FILTERS_H = "margnet_filters.h"
@@ -79,9 +81,6 @@ def settings_for(est: Estimator, dataset: str | Path | None = None, config: str 
     """Chain settings for ``est``: from ``config`` (a DatasetConfig TOML/JSON), else the dataset file
     ``dataset``, else the dataset recorded in the model file (when it is readable), else the defaults.
     """
-    from margnet.core.config import load_config
-    from margnet.dataset import Dataset, DatasetConfig
-
     if config is not None:
         cfg = load_config(DatasetConfig, config)
         return ChainSettings(cfg, float(raw_rate_hz or 1000.0), f"config {config}")
@@ -153,8 +152,6 @@ def _gather(spec: str) -> list[str]:
 
 def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain:
     """Generate ``margnet_filters.[ch]`` and ``margnet_chain.[ch]`` for ``est`` (see the module docstring)."""
-    from margnet.features.imuf import antialias_sos
-
     if not est.spec:
         raise ExportError("model file has no channel spec: the chain cannot know its inputs (use --no-chain)")
     spec = est.spec

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from margnet.core.provenance import atomic_path, code_version
+from margnet.export.c_model import _reference_forward
 from margnet.export.csource import ExportError
 from margnet.nn.estimator import Estimator
 from margnet.nn.models import layer_sources
@@ -35,8 +36,8 @@ ONNX_RTOL = 1e-6
 
 def onnx_model(est: Estimator, dtype: str = "float32"):
     """The network of ``est`` as an ``onnx.ModelProto`` (checked with ``onnx.checker``)."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
+    import onnx  # lazy: heavy, only the ONNX export needs it
+    from onnx import TensorProto, helper, numpy_helper  # lazy: heavy, only the ONNX export needs it
 
     if dtype not in ("float32", "float64"):
         raise ExportError(f"ONNX dtype must be float32 or float64, got {dtype!r}")
@@ -130,9 +131,7 @@ def check_onnx(est: Estimator, path: str | Path, X: np.ndarray) -> float:
     The error is ``max |onnx - py| / max |py|`` over all rows and outputs; the inputs are
     rounded to the graph's dtype first, so only the arithmetic is compared.
     """
-    import onnxruntime as ort
-
-    from margnet.export.c_model import _reference_forward
+    import onnxruntime as ort  # lazy: heavy, only the ONNX check needs it
 
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     inp = sess.get_inputs()[0]

@@ -10,6 +10,7 @@ library; :func:`python_chain` is the same chain in float64 (the dataset build +
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import math
 import tempfile
 from pathlib import Path
@@ -17,11 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from margnet.core.errors import DataError
+from margnet.core.records import MargRecord, Scenario, TruthRecord
+from margnet.dataset import process_scenario
 from margnet.export.c_model import MODEL_C, CModel
 from margnet.export.cbuild import PEDANTIC, compile_c
 from margnet.export.chain import CHAIN_C, FILTERS_C, CChain, ChainSettings, needs
 from margnet.export.csource import ExportError, c_array, flit, render, render_lines, template
 from margnet.features import channels as ch
+from margnet.features.imuf import decimate
+from margnet.filters import EKFConfig, GRDConfig
+from margnet.filters.synth import synthetic_marg
 from margnet.nn.estimator import Estimator
 
 
@@ -84,11 +90,6 @@ def python_chain(est: Estimator, settings: ChainSettings, gyr, acc, mag) -> tupl
 
     Returns ``(out (M, 3), X (M, n_ch))``: the model's outputs and raw inputs at the NN rate.
     """
-    import dataclasses
-
-    from margnet.core.records import MargRecord, Scenario, TruthRecord
-    from margnet.dataset import process_scenario
-
     use = needs(est.spec)
     gyr, acc, mag = (np.asarray(a, dtype=np.float64) for a in (gyr, acc, mag))
     n = gyr.shape[0]
@@ -110,8 +111,6 @@ def check_scenario(seconds: float, raw_rate_hz: float, seed: int = 0):
     Moderate rotation (0.5 rad/s amplitude) from near level, so the Euler channels stay
     away from their +-pi wrap, where float32 and float64 could land on different sides.
     """
-    from margnet.filters.synth import synthetic_marg
-
     n = int(round(seconds * raw_rate_hz))
     rec, _q, _a = synthetic_marg(n, raw_rate_hz, seed, rate_amp_rads=0.5, acc_amp_mps2=1.0,
                                  q0_wxyz=[1.0, 0.0, 0.0, 0.0])
@@ -163,9 +162,6 @@ def bench_source(model: CModel, chain: CChain | None, settings: ChainSettings, s
     synthetic sequence (filters, chain); each figure is the median over the repetitions of the
     mean time per call, plus the minimum (``*_min``), from ``clock_gettime(CLOCK_MONOTONIC)``.
     """
-    from margnet.features.imuf import decimate
-    from margnet.filters import EKFConfig, GRDConfig
-
     D = settings.factor
     rate = settings.rate_hz
     gyr, acc, mag = check_scenario(64 * D / settings.raw_rate_hz, settings.raw_rate_hz, seed)

@@ -28,6 +28,7 @@ import numpy as np
 
 from margnet.core.errors import DataError
 from margnet.core.records import MargRecord
+from margnet.io.h5 import h5_open
 
 SUFFIXES = (".mat", ".hdf5", ".h5")
 _KEYS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "opt_pos", "movement", "sampling_rate")
@@ -67,8 +68,6 @@ def _first_line(e: Exception) -> str:
 
 
 def _load_h5(path: Path) -> dict:
-    from margnet.io.h5 import h5_open
-
     out = {}
     with h5_open(path, "BROAD trial") as f:
         for k in (*_KEYS, "info"):

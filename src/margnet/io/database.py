@@ -29,6 +29,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from margnet.core.config import to_dict
 from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.provenance import code_version
@@ -61,8 +62,6 @@ def _config_json(config) -> Any:
         return {}
     if isinstance(config, dict):
         return config
-    from margnet.core.config import to_dict
-
     return to_dict(config)
 
 

@@ -43,6 +43,7 @@ import numpy as np
 from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import MargRecord
+from margnet.io.h5 import h5_open
 
 # --- units ------------------------------------------------------------------------------
 # factor to SI (s, m/s^2, rad/s, uT, m); keys are matched case-insensitively per channel,
@@ -428,8 +429,6 @@ def _load_csv(p: Path, m: LogMapping):
 
 
 def _load_hdf5(p: Path, m: LogMapping):
-    from margnet.io.h5 import h5_open
-
     raw: dict[str, np.ndarray] = {}
     names: dict[str, str] = {}
     units: dict[str, str] = {}

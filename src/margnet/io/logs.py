@@ -24,7 +24,9 @@ from margnet.core.config import from_dict, read_config_file
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.records import MargRecord
 from margnet.io.betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
+from margnet.io.broad import read_broad
 from margnet.io.generic import LogMapping, read_generic
+from margnet.io.h5 import h5_open
 
 _H5 = (".h5", ".hdf5", ".hdf")
 
@@ -56,8 +58,6 @@ def log_kind(path) -> str:
     if suf == ".mat":
         return "broad"
     if suf in _H5 or head.startswith(b"\x89HDF"):
-        from margnet.io.h5 import h5_open
-
         with h5_open(p, "log file") as f:
             return "broad" if "imu_acc" in f or "imu_acc" in f.attrs else "generic-hdf5"
     first = head.split(b"\n", 1)[0].decode("utf-8", "replace").lstrip("\ufeff")
@@ -84,8 +84,6 @@ def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on
     elif kind == "betaflight-csv":
         recs = [read_betaflight_csv(p, bf)]
     elif kind == "broad":
-        from margnet.io.broad import read_broad
-
         recs = [read_broad(p).marg]
     else:
         if kind == "generic-hdf5" and lm.format == "auto":

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from margnet.core.errors import DataError
+from margnet.metrics.trajectory import ape, rte
 
 
 @dataclass
@@ -288,8 +289,6 @@ def position_experiment(
         "growth": {"t_s": (keep / rate).tolist(), "median_m": {}},
         "trajectory": {},
     }
-    from margnet.metrics.trajectory import ape, rte
-
     delta = max(1, round(cfg.rte_delta_s * rate))
     for method, e in errs.items():
         res["table7"][method] = {_hkey(h): np.median(np.abs(e["pos"][:, s]), axis=0).tolist() for h, s in steps.items()}

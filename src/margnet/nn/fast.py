@@ -30,7 +30,7 @@ import torch
 
 from margnet.core.errors import ConfigError
 from margnet.nn import _torchnet as tn
-from margnet.nn.configs import FastConfig
+from margnet.nn.configs import FastConfig, LMConfig
 from margnet.nn.models import Network
 
 
@@ -44,8 +44,7 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
     """
     cfg = cfg or FastConfig()
     if cfg.method == "lm":
-        from margnet.nn.configs import LMConfig
-        from margnet.nn.lm import train_lm
+        from margnet.nn.lm import train_lm  # lazy: pulls scipy BLAS, only method='lm' needs it
 
         lm_cfg = LMConfig(epochs=cfg.epochs, max_fail=cfg.patience_or_default, max_time_s=cfg.max_time_s,
                           device=cfg.device, subsample=cfg.subsample)

@@ -17,6 +17,7 @@ import numpy as np
 from margnet.core.config import to_dict
 from margnet.core.errors import DataError, check_finite
 from margnet.core.records import ChannelTable
+from margnet.core.stats import pearson_r, r_xyza
 from margnet.nn.configs import FastConfig, LMConfig
 from margnet.nn.estimator import Estimator
 from margnet.nn.init import initialize
@@ -119,7 +120,7 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
         (:class:`margnet.nn._torchnet.TrainResult`: epochs, stopped, best_epoch, wall_s, history);
         :func:`margnet.nn.train` wraps both, with scores, in a :class:`~margnet.nn.runs.TrainingRun`
     """
-    import torch
+    import torch  # lazy: keeps `import margnet.nn` torch-free
 
     cfg = cfg or TrainConfig()
     spec, columns, dataset = _provenance(train, val, spec, columns, dataset)
@@ -156,8 +157,6 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     def on_epoch(rec: dict, x) -> None:
         if callback is None:
             return
-        from margnet.core.stats import pearson_r
-
         out = dict(rec)
         if watched:
             watch.set_flat(x.detach().double().cpu().numpy())
@@ -172,11 +171,11 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     sub_k = cfg.lm.subsample if cfg.trainer == "lm" else (cfg.fast.subsample if cfg.fast.method == "lm" else 1)
     t0 = time.perf_counter()
     if cfg.trainer == "lm":
-        from margnet.nn.lm import train_lm
+        from margnet.nn.lm import train_lm  # lazy: pulls torch
 
         result = train_lm(net, s_out.gain, tr, va, cfg.lm, callback=on_epoch)
     else:
-        from margnet.nn.fast import train_fast
+        from margnet.nn.fast import train_fast  # lazy: pulls torch
 
         result = train_fast(net, s_out.gain, tr, va, cfg.fast, seed=seed, callback=on_epoch)
     net.set_flat(result.flat)
@@ -197,8 +196,6 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
 def evaluate(est: Estimator, splits: dict[str, Split], dtype=np.float64) -> dict[str, dict[str, float]]:
     """Pearson r (X, Y, Z, A) of ``est`` on each ``name -> (X, Y, seg)`` or ChannelTable (a plain dict;
     :func:`margnet.nn.score` gives the same as an :class:`~margnet.nn.runs.Evaluation`)."""
-    from margnet.core.stats import r_xyza
-
     out = {}
     for name, data in splits.items():
         X, Y, *rest = data

@@ -26,18 +26,22 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from margnet import nn
+from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import config_hash
+from margnet.dataset import Dataset, DatasetConfig, build_dataset, file_sha256
 from margnet.features import channels as ch
 from margnet.metrics import correlation as metrics
-from margnet.metrics.integration import WindowConfig, integrate_window, position_experiment
+from margnet.metrics.integration import WindowConfig, draw_windows, integrate_window, position_experiment
+from margnet.paper.report import paper_rows
 from margnet.paper.sweep import SweepOptions, Task, run_sweep
 
 SPLITS = ("train", "validation", "test")
@@ -135,9 +139,6 @@ def _fit_network(ds, cfg: Mapping, data: Mapping) -> tuple[Any, dict]:
     ``cfg["trainer_config"]`` holds the keys of the chosen trainer's table
     (:class:`margnet.nn.FastConfig` or :class:`margnet.nn.LMConfig`).
     """
-    from margnet import nn
-    from margnet.core.config import from_dict
-
     trainer = cfg.get("trainer", "fast")
     tcfg = from_dict(nn.TrainConfig, {"arch": cfg["arch"], "hidden": int(cfg["hidden"]), "trainer": trainer,
                                       trainer: dict(cfg.get("trainer_config") or {})}, "train")
@@ -150,8 +151,6 @@ def _fit_network(ds, cfg: Mapping, data: Mapping) -> tuple[Any, dict]:
 
 
 def _open_dataset(path: str):
-    from margnet.dataset import Dataset
-
     return Dataset.open(path)
 
 
@@ -201,8 +200,6 @@ def train_and_score(cfg: Mapping) -> dict:
         names = ds.split_names("validation")
         per_sc = _split_by_scenario(preds["validation"], data["validation"][2], names)
         if cfg.get("position") is not None:
-            from margnet.core.config import from_dict
-
             wcfg = from_dict(WindowConfig, dict(cfg["position"]), "position")
             scen = {n: ds.scenario(n) for n in names}
             out["position"] = position_experiment(scen, {"model": per_sc}, wcfg)
@@ -242,8 +239,6 @@ def figure_windows(ds, n: int, window_s: float, seed: int, split: str = "validat
     The windows last ``window_s`` (the paper: 30 s) or, when no scenario of the split is
     that long, as long as its longest scenario allows.
     """
-    from margnet.metrics.integration import draw_windows
-
     names = ds.split_names(split)
     lengths = [ds.lengths[x] for x in names]
     if not lengths or max(lengths) < 2:
@@ -294,8 +289,6 @@ def _task(dataset: str, spec: str, arch: str, hidden: int, seed: int, ecfg: Expe
 
 def table_rows(paper: Mapping, table: str) -> list[dict]:
     """Network rows of Table 4 or 6 (specs from the paper's results), in print order."""
-    from margnet.paper.report import paper_rows
-
     return [r for r in paper_rows(paper, table) if r["group"] != "baseline"]
 
 
@@ -397,8 +390,6 @@ def run_neurons(dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOpti
 def run_position(dataset: str, paper: Mapping, ecfg: ExperimentConfig, cache_dir, opts: SweepOptions, results,
                  arch: str = "cfnn2", spec: str = BEST_SPEC) -> dict:
     """Table 7, Fig. 10 and the Figs. 11-13 traces for GRDa, EKFa (VQFa), the network and the truth."""
-    from dataclasses import asdict
-
     ds = _open_dataset(dataset)
     h = ecfg.position_hidden
     name = model_name(arch, h)
@@ -478,8 +469,6 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
              divisors: Sequence[int] | None = None, spec: str = BEST_SPEC,
              build: Callable[..., None] | None = None, arch: str = "cfnn2") -> dict:
     """Appendix A: the dataset rebuilt at each divisor of the raw rate, CFNN2 trained on each."""
-    from margnet.dataset import file_sha256
-
     ds = _open_dataset(dataset)
     divisors = list(divisors or ecfg.rate_divisors)
     sha = file_sha256(database)
@@ -515,9 +504,6 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
 
 
 def _build_at_divisor(database: str, out: str, divisor: int, base_config: Mapping, seed: int) -> None:
-    from margnet.core.config import from_dict
-    from margnet.dataset import DatasetConfig, build_dataset
-
     cfg = dict(base_config)
     cfg["rate_hz"] = None
     cfg["decimation"] = int(divisor)

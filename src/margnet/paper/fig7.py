@@ -36,8 +36,11 @@ import numpy as np
 
 from margnet.core.config import to_dict
 from margnet.core.errors import DataError
+from margnet.core.provenance import atomic_path, code_version
+from margnet.io.broad import list_broad_trials, read_broad
+from margnet.real.broadset import resolve_trials
 from margnet.sim.magnetic import MagneticConfig
-from margnet.sim.simulate import SimConfig
+from margnet.sim.simulate import SimConfig, plan, simulate_scenario
 from margnet.trajectories.rough import RoughConfig, compare_positions, rough_estimate, to_trajectory
 
 
@@ -65,8 +68,6 @@ class Fig7Config:
 
 def replay(marg, cfg: Fig7Config, name: str, index: int = 0):
     """``(b RoughResult, modelled MargRecord, c RoughResult, scenario meta)`` for one real record."""
-    from margnet.sim.simulate import plan, simulate_scenario
-
     b = rough_estimate(marg, cfg.rough)
     traj = to_trajectory(b, cfg.rough, name=name, kind="replay")
     sim = cfg.sim.resolved()
@@ -106,10 +107,6 @@ def _metrics(pb, pc, vb, vc, fs, cfg: Fig7Config) -> dict[str, Any]:
 
 def run_fig7(data_dir, out_dir, cfg: Fig7Config | None = None, on_trial=None, plots: bool = True) -> dict[str, Any]:
     """Fig. 7 on BROAD trials of ``data_dir``; writes PNGs into ``out_dir``; returns the JSON document."""
-    from margnet.core.provenance import code_version
-    from margnet.io.broad import list_broad_trials, read_broad
-    from margnet.real.broadset import resolve_trials
-
     cfg = cfg or Fig7Config()
     t0 = time.perf_counter()
     files = resolve_trials(list_broad_trials(data_dir), cfg.trials)
@@ -157,13 +154,11 @@ def run_fig7(data_dir, out_dir, cfg: Fig7Config | None = None, on_trial=None, pl
 
 def plot_fig7(path, t, pb, pc, vb, vc, fs, m: dict, title: str, cfg: Fig7Config) -> None:
     """The four panels of Fig. 7 (see the module docstring) as a PNG, written atomically."""
-    import matplotlib
+    import matplotlib  # lazy: heavy, only the figure needs it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: heavy, only the figure needs it
     from scipy.signal import spectrogram
-
-    from margnet.core.provenance import atomic_path
 
     fig, axs = plt.subplots(2, 2, figsize=(14, 8), constrained_layout=True)
     cols = ("tab:blue", "tab:orange", "tab:green")

@@ -28,9 +28,11 @@ from typing import Any, Literal
 from margnet.core.config import from_dict, to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import atomic_path, config_hash, write_json_atomic
+from margnet.dataset import DatasetConfig, build_dataset, file_sha256
 from margnet.paper import experiments as ex
 from margnet.paper import figures, report
 from margnet.paper.sweep import SweepOptions, session
+from margnet.sim.simulate import SimConfig, run_simulation
 
 PRESETS: dict[str, dict[str, Any]] = {
     "quick": {
@@ -275,14 +277,10 @@ def reproduce(cfg: ReproduceConfig, out: str | Path, opts: SweepOptions | None =
     timings: dict[str, float] = {}
     if dataset is None:
         if database is None:
-            from margnet.sim.simulate import SimConfig, run_simulation
-
             simcfg = from_dict(SimConfig, {**cfg.sim, "scale": cfg.scale}, "reproduce.sim")
             database, timings["database_s"] = _stage(
                 out, "database", {"sim": to_dict(simcfg), "seed": cfg.seed}, out / "database.h5",
                 lambda: run_simulation(simcfg, cfg.seed, out / "database.h5", workers=opts.n_workers), say)
-        from margnet.dataset import DatasetConfig, build_dataset, file_sha256
-
         dcfg = from_dict(DatasetConfig, dict(cfg.dataset), "reproduce.dataset")
         db = Path(database)
         if not db.exists():

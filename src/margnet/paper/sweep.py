@@ -46,6 +46,7 @@ from typing import Any
 
 from margnet.core.config import json_plain
 from margnet.core.errors import ConfigError, MargnetError
+from margnet.core.progress import console, progress
 from margnet.core.provenance import code_version, config_hash, write_json_atomic
 
 CACHE_FORMAT = "margnet-sweep-task/1"
@@ -240,8 +241,6 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
     SweepError
         After every task has finished, when some failed (the rest are cached).
     """
-    from margnet.core.progress import console, progress
-
     opts = options or SweepOptions()
     say = log or (lambda m: console.print(m, highlight=False, soft_wrap=True))
     tasks = list(tasks)
@@ -290,8 +289,8 @@ _ACTIVE: list = []  # [(options, client)] of the innermost open session()
 
 def _connect(opts: SweepOptions, n_tasks: int | None):
     """(client, cluster or None) for ``opts``: the external scheduler or a new LocalCluster."""
-    import dask
-    from distributed import Client, LocalCluster
+    import dask  # lazy: heavy, only a dask sweep needs it
+    from distributed import Client, LocalCluster  # lazy: heavy, only a dask sweep needs it
 
     # allowed-failures is read when the scheduler starts: it must be set around LocalCluster()
     with dask.config.set({"distributed.scheduler.allowed-failures": opts.retries}):
@@ -331,8 +330,6 @@ def session(opts: SweepOptions, log: Callable[[str], None] | None = None):
     if opts.no_dask:
         yield None
         return
-    from margnet.core.progress import console
-
     client, cluster = _connect(opts, None)
     _announce(client, opts, log or (lambda m: console.print(m, highlight=False, soft_wrap=True)))
     _ACTIVE.append((opts, client))
@@ -346,7 +343,7 @@ def session(opts: SweepOptions, log: Callable[[str], None] | None = None):
 
 
 def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> list[tuple[Task, BaseException]]:
-    from distributed import as_completed
+    from distributed import as_completed  # lazy: heavy, only a dask sweep needs it
 
     failures: list[tuple[Task, BaseException]] = []
     shared = next((c for o, c in reversed(_ACTIVE) if o is opts), None)

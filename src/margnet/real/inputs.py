@@ -16,7 +16,7 @@ import numpy as np
 
 from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError, MargnetError, ModelFileError
-from margnet.dataset import DatasetConfig
+from margnet.dataset import Dataset, DatasetConfig
 from margnet.features import channels as ch
 from margnet.features.compute import record_channels
 
@@ -32,8 +32,6 @@ def model_dataset_config(est) -> tuple[DatasetConfig, dict[str, Any]]:
             raise ModelFileError(f"dataset config stored in the model is invalid ({e})", where) from None
     path = meta.get("path") if isinstance(meta, dict) else None
     if path:
-        from margnet.dataset import Dataset
-
         try:
             ds = Dataset.open(path)
             cfg = from_dict(DatasetConfig, ds.config, "dataset config")

@@ -36,8 +36,10 @@ from margnet.core.config import to_dict
 from margnet.core.errors import DataError
 from margnet.core.provenance import code_version
 from margnet.io.broad import list_broad_trials, read_broad
+from margnet.io.h5 import get_json_attr, h5_open
 from margnet.metrics.correlation import r_xyza
 from margnet.metrics.integration import double_integrate
+from margnet.nn import Estimator
 from margnet.real.broadset import BroadDatasetConfig, broad_scenario, resolve_trials, trial_kind
 from margnet.real.inputs import model_dataset_config, model_tokens, predict_arrays
 from margnet.real.optical import OpticalConfig, band_limit
@@ -106,8 +108,6 @@ def _r(y, est, name: str) -> dict[str, float] | None:
 
 def model_trial_splits(est) -> dict[str, str]:
     """``trial -> split`` when the model was trained on a BROAD dataset file that is still readable."""
-    from margnet.io.h5 import get_json_attr, h5_open
-
     path = (est.meta.get("dataset") or {}).get("path") if isinstance(est.meta.get("dataset"), dict) else None
     if not path or not Path(path).is_file():
         return {}
@@ -138,8 +138,6 @@ def validate_broad(model, data_dir, cfg: ValidateConfig | None = None, trials: l
         ``kind``, ``split``, ``samples``, ``windows``), ``overall`` (the same over all trials), and
         provenance (``model``, ``spec``, ``data``, ``dataset_config``, ``config``, ``code_version``).
     """
-    from margnet.nn import Estimator
-
     cfg = cfg or ValidateConfig()
     t0 = time.perf_counter()
     est = model if isinstance(model, Estimator) else Estimator.load(model)

@@ -39,6 +39,7 @@ from margnet.core.frames import (
     quat_to_matrix,
 )
 from margnet.core.records import Scenario, Trajectory, TruthRecord
+from margnet.io.database import DatabaseWriter
 from margnet.sim.bench import JOINTS, BenchConfig, run_bench
 from margnet.sim.magnetic import Disturbances, MagneticConfig, draw_disturbances, earth_field_enu, field_world
 from margnet.sim.sensors import SensorConfig, draw_errors, measure
@@ -265,8 +266,6 @@ def run_simulation(cfg: SimConfig, seed: int, out: str | Path, *, workers: int |
         ``{"scenarios", "duration_s", "samples", "wall_s", "tracking_rms"}``, the last
         being :func:`overall_tracking` (m for x, y, z; rad for roll, pitch, yaw).
     """
-    from margnet.io.database import DatabaseWriter
-
     t0 = time.perf_counter()
     cfg = cfg.resolved()
     tasks = plan(cfg, seed, trajectories)

@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from margnet.core.frames import GRAVITY_MPS2, quat_to_euler
+from margnet.core.provenance import atomic_path
+from margnet.io.database import open_database
 from margnet.sim.bench import JOINTS
 from margnet.sim.simulate import overall_tracking
 
@@ -30,8 +32,6 @@ _UNIT = {"acc": "mps2", "gyr": "rads", "mag": "uT"}
 
 def database_stats(path: str | Path) -> dict:
     """Per-axis acceleration std / max, angular-rate max, speed max, saturation and tracking of a database."""
-    from margnet.io.database import open_database
-
     acc_sum = np.zeros(3)
     acc_sq = np.zeros(3)
     n_tot = 0
@@ -129,13 +129,10 @@ def fig4(path: str | Path, png: str | Path, classes=FIG4_CLASSES, max_s: float =
     *sensor* gyro / accelerometer (what a flight log shows) with the true attitude.
     Returns the scenario names plotted.
     """
-    import matplotlib
+    import matplotlib  # lazy: heavy, only the figure needs it
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from margnet.core.provenance import atomic_path
-    from margnet.io.database import open_database
+    import matplotlib.pyplot as plt  # lazy: heavy, only the figure needs it
 
     with open_database(path) as db:
         picks = []

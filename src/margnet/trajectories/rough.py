@@ -52,7 +52,15 @@ from scipy.signal import butter, lfilter, sosfilt, sosfilt_zi, sosfiltfilt
 
 from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
-from margnet.core.frames import GRAVITY_MPS2, matrix_to_quat, quat_from_euler, quat_rotate, quat_to_euler
+from margnet.core.frames import (
+    GRAVITY_MPS2,
+    matrix_to_quat,
+    quat_conj,
+    quat_from_euler,
+    quat_mul,
+    quat_rotate,
+    quat_to_euler,
+)
 from margnet.core.records import MargRecord, Trajectory
 
 
@@ -411,8 +419,6 @@ def yaw_offset(quat_est, quat_ref) -> float:
     magnetometer); an optical reference has its own; positions are compared after
     rotating the estimate by this offset about z.
     """
-    from margnet.core.frames import quat_conj, quat_mul
-
     ok = np.all(np.isfinite(quat_ref), axis=1) & np.all(np.isfinite(quat_est), axis=1)
     d = quat_to_euler(quat_mul(quat_ref[ok], quat_conj(quat_est[ok])))[:, 2]
     return float(np.angle(np.mean(np.exp(1j * d))))
