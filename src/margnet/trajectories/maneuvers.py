@@ -119,7 +119,8 @@ class _Seg:
 def septic(tau):
     """Smooth 0 -> 1 step with zero 1st..3rd derivatives at both ends; returns (s, ds/dtau, d2s/dtau2)."""
     t = np.clip(tau, 0.0, 1.0)
-    s = 35 * t**4 - 84 * t**5 + 70 * t**6 - 20 * t**7
+    # rounding takes the polynomial a few ulp past 1 just below t = 1; the step must stay in [0, 1]
+    s = np.minimum(35 * t**4 - 84 * t**5 + 70 * t**6 - 20 * t**7, 1.0)
     ds = 140 * t**3 - 420 * t**4 + 420 * t**5 - 140 * t**6
     d2 = 420 * t**2 - 1680 * t**3 + 2100 * t**4 - 840 * t**5
     return s, ds, d2
