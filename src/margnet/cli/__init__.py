@@ -3,13 +3,18 @@
 Sub-commands live in their own modules (``margnet.cli.<module>``) and are imported
 only when used, so ``margnet --help`` stays fast (no torch / numba import).
 User errors (:class:`~margnet.core.errors.MargnetError`) print one line and exit 2.
+SIGTERM (and SIGHUP) end a command as Ctrl-C does: context managers run, so temporary files
+are removed and worker pools / Dask clusters shut down, then ``aborted (SIGTERM)``, exit 143.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
+import signal
 import sys
+import threading
 
 import click
 
@@ -93,26 +98,88 @@ def version_cmd():
     click.echo(code_version())
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread by SIGTERM / SIGHUP: unwinds like Ctrl-C, so every cleanup runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM and SIGHUP raise :class:`Terminated` (once; later ones wait for the cleanup to end).
+
+    Signals the parent ignores (``nohup``) stay ignored; the handlers are restored on exit, so
+    :func:`main` can run many times in one process (the tests do).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired = []
+
+    def handler(signum, frame):
+        if fired:
+            return  # the first one's cleanup is running; SIGKILL still ends it
+        fired.append(signum)
+        raise Terminated(signum)
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            old[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def _interrupted(e: BaseException) -> int:
+    """Message and exit status of Ctrl-C (130) or a terminating signal (128 + signal number)."""
+    cause = e if isinstance(e, Terminated) else e.__cause__ or e.__context__
+    if isinstance(cause, Terminated):
+        click.echo(f"aborted ({signal.Signals(cause.signum).name})", err=True)
+        return 128 + cause.signum
+    click.echo("aborted" if isinstance(e, click.exceptions.Abort) else "interrupted", err=True)
+    return 130
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, turning user errors into one-line messages."""
+    from margnet.core.provenance import release_outputs
+
+    try:
+        with _terminate_as_interrupt():
+            try:
+                return _run(argv)
+            finally:
+                release_outputs()
+    except KeyboardInterrupt as e:  # a signal between the handlers and _run's own except clauses
+        return _interrupted(e)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         cli.main(args=argv, prog_name="margnet", standalone_mode=False)
     except MargnetError as e:
         click.echo(f"error: {e}", err=True)
         return 2
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
-        return 130
+    except click.exceptions.Abort as e:
+        return _interrupted(e)
     except click.ClickException as e:
         e.show()
         return e.exit_code
     except click.exceptions.Exit as e:
         return e.exit_code
-    except KeyboardInterrupt:
-        click.echo("interrupted", err=True)
-        return 130
+    except KeyboardInterrupt as e:
+        return _interrupted(e)
     except BrokenPipeError:
         return 0
+    except OSError as e:  # an environment problem no stage turned into a MargnetError: still one line
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        click.echo(f"error: {where}{' '.join(str(e.strerror or e).split())}", err=True)
+        return 2
     return 0
 
 

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from margnet.cli.common import console, json_option, progress
+from margnet.cli.common import OutputFile, console, json_option, progress
 
 _CONFIG_HELP = """
 \b
@@ -74,7 +74,7 @@ def to_toml(d: dict, prefix: str = "") -> str:
               help="quick: ~300 s in >= 8 scenarios of 20-40 s; paper: 2500 s in >= 25 scenarios of 30-180 s "
                    "(default: the config's, else quick).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Master seed (same seed -> same bytes).")
-@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Database file to write (HDF5).")
+@click.option("--out", type=OutputFile(), default=None, help="Database file to write (HDF5).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="SimConfig as TOML/JSON; flags override it.")
 @click.option("--classes", default=None, help="Comma-separated scenario classes (default: all).")
@@ -142,7 +142,7 @@ def database():
 
 @database.command("stats")
 @click.argument("db", type=click.Path(dir_okay=False))
-@click.option("--figure", "figure", type=click.Path(dir_okay=False), default=None,
+@click.option("--figure", "figure", type=OutputFile(), default=None,
               help="Also write a Fig. 4-like PNG (GYR, ACC, RPY for four scenario classes).")
 @json_option
 def stats(db, figure, json_path):

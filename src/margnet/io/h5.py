@@ -11,14 +11,46 @@ import h5py
 import numpy as np
 
 from margnet.core.errors import DataError
-from margnet.core.provenance import atomic_path
+from margnet.core.provenance import OutputError, atomic_path, os_reason
 
 
 @contextlib.contextmanager
 def h5_create(path: str | Path) -> Iterator[h5py.File]:
-    """Open a new HDF5 file under a temporary name; renamed onto ``path`` on success."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
-        yield f
+    """Open a new HDF5 file under a temporary name; renamed onto ``path`` on success.
+
+    A file that cannot be created, written or closed (read-only place, disk full) raises
+    :class:`~margnet.core.provenance.OutputError` naming ``path``; the temporary file is removed.
+    """
+    with atomic_path(path) as tmp:
+        try:
+            f = h5py.File(tmp, "w", libver=("earliest", "v110"))
+        except OSError as e:
+            raise OutputError(f"cannot create the HDF5 file ({_h5_reason(e)})", path) from None
+        ok = False
+        try:
+            yield f
+            ok = True
+        except OSError as e:
+            if tmp.name in str(e):  # HDF5's write failures name the file they write
+                raise OutputError(f"cannot write the HDF5 file ({_h5_reason(e)})", path) from None
+            raise
+        finally:
+            try:
+                f.close()
+            except OSError as e:
+                if ok:  # the body's own exception, if any, is the one to report
+                    raise OutputError(f"cannot write the HDF5 file ({_h5_reason(e)})", path) from None
+
+
+def _h5_reason(e: OSError) -> str:
+    if e.errno is not None:
+        return os_reason(e)
+    text = str(e)
+    for key, reason in (("No space", "no space left on device"), ("Read-only", "read-only file system"),
+                        ("ermission denied", "permission denied")):
+        if key in text:
+            return reason
+    return text.split(";")[0].strip() or type(e).__name__
 
 
 def put(group: h5py.Group, name: str, data, unit: str | None = None, **attrs) -> h5py.Dataset:
