@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from margnet.cli.common import json_option, progress
+from margnet.cli.common import OutputFile, json_option, progress
 
 
 @click.command("channels")
@@ -31,7 +31,7 @@ def dataset():
 
 @dataset.command("build")
 @click.argument("db", type=click.Path(dir_okay=False))
-@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="Dataset file to write (HDF5).")
+@click.option("--out", "out", type=OutputFile(), required=True, help="Dataset file to write (HDF5).")
 @click.option("--rate", "rate_hz", type=float, default=None,
               help="NN rate in Hz: the raw rate divided by an integer (default 100, or the config's).")
 @click.option("--decimation", type=int, default=None, help="Integer decimation factor instead of --rate.")

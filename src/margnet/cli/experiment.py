@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from margnet.cli.common import OutputDir
 from margnet.core.errors import ConfigError
 
 
@@ -71,7 +72,7 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
 @click.argument("name", type=click.Choice(["baselines", "table4", "table6", "neurons", "position", "rate",
                                            "channels"]))
 @click.argument("dataset", type=click.Path(dir_okay=False))
-@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output folder.")
+@click.option("--out", "out", type=OutputDir(), required=True, help="Output folder.")
 @click.option("--database", type=click.Path(dir_okay=False), default=None,
               help="Database the dataset was built from (needed by 'rate').")
 @click.option("--repeats", type=click.IntRange(1), default=None, help="Seeds per configuration (default 1).")
@@ -104,7 +105,7 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
 
 @click.command("reproduce")
 @click.option("--scale", type=click.Choice(["quick", "paper"]), default="quick", show_default=True)
-@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output folder (resumable).")
+@click.option("--out", "out", type=OutputDir(), required=True, help="Output folder (resumable).")
 @click.option("--repeats", type=click.IntRange(1), default=None, help="Seeds per configuration (preset's default).")
 @click.option("--seed", type=int, default=None, help="Master seed (default 0).")
 @click.option("--database", type=click.Path(dir_okay=False), default=None, help="Use this database (skip simulation).")

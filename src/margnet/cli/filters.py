@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from margnet.cli.common import console, json_option, progress
+from margnet.cli.common import OutputDir, OutputFile, console, json_option, progress
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_BROAD = REPO.parent / "shared" / "data" / "broad"
@@ -137,7 +137,7 @@ def _cell(d) -> str:
 @click.option("--data", "data_dir", type=click.Path(file_okay=False), default=str(DEFAULT_BROAD),
               show_default=True, help="Folder of BROAD-format .mat / .hdf5 trials.")
 @json_option
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=OutputDir(), default=None,
               help="Folder for broad_table.csv / .md (default: next to --json; none written without either).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="FilterConfig TOML/JSON ([ekf], [grd], [vqf]); default: the tuned defaults.")
@@ -187,7 +187,7 @@ def broad_cmd(data_dir, json_path, out_dir, config_path, beta, no_progress):
 @filters.command("tune")
 @click.option("--db", "db_path", type=click.Path(dir_okay=False), required=True,
               help="Database from `margnet simulate`.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), default="filters_tuned.toml", show_default=True,
+@click.option("--out", "out_path", type=OutputFile(), default="filters_tuned.toml", show_default=True,
               help="Tuned FilterConfig (TOML); the full grid goes to the same name with .json.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="TuneConfig TOML/JSON (grids, rate_hz, skip_s, max_scenarios).")
@@ -259,7 +259,7 @@ def _load_input(db_path, scenario, broad_path, log_path):
               help="Filter(s) to run: EKF GRD VQF EKF6 GRD6 VQF6 (repeat the option).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="FilterConfig TOML/JSON.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True, help="Output HDF5 file.")
+@click.option("--out", "out_path", type=OutputFile(), required=True, help="Output HDF5 file.")
 @json_option
 def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_path, json_path):
     """Run filters on one recording and write quaternions, Euler angles and external acceleration (HDF5)."""

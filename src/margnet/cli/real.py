@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from margnet.cli.common import console, json_option, progress
+from margnet.cli.common import OutputDir, OutputFile, console, json_option, progress
 from margnet.core.errors import ConfigError
 
 
@@ -43,7 +43,7 @@ def rough():
 
 @rough.command("log")
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False),
+@click.option("--out", "out", required=True, type=OutputFile(),
               help="Trajectory file to write (HDF5, margnet-trajectories/1), one trajectory per log.")
 @click.option("--mapping", type=click.Path(dir_okay=False), default=None,
               help="Column/unit mapping (TOML/JSON) for generic logs; [betaflight] table for blackbox scales.")
@@ -125,7 +125,7 @@ def _fmt_r(r) -> str:
 @rough.command("fig7", short_help="Fig. 7: rough stage on original vs bench-replayed sensor data.")
 @click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False),
               help="Folder of BROAD trials (the 'real logs').")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder for the PNGs.")
+@click.option("--out", "out_dir", required=True, type=OutputDir(), help="Folder for the PNGs.")
 @click.option("--trials", default=None, help="Comma-separated trial numbers or names (default: 10,11,14,15).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="Fig7Config (TOML/JSON, top level or a [fig7] table: trials, seed, [rough], [sim], ...).")
@@ -204,7 +204,7 @@ def validate_broad_cmd(model, data_dir, trials, unseen, config_path, json_path):
 
 @validate.command("broad-dataset")
 @click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False), help="Folder of BROAD trials.")
-@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Dataset file to write (HDF5).")
+@click.option("--out", "out", required=True, type=OutputFile(), help="Dataset file to write (HDF5).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="BroadDatasetConfig (TOML/JSON, top level or a [broad] table: trials, test_trials, "
                    "validation_trials, min_segment_s, [dataset], [optical]).")
@@ -280,7 +280,7 @@ def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
 @click.command("estimate")
 @click.argument("log", type=click.Path(dir_okay=False))
 @click.option("--model", "model", required=True, type=click.Path(dir_okay=False), help="Model file (.safetensors).")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", required=True, type=OutputDir(),
               help="Folder for estimate.csv, estimate.h5, trajectory.tum, estimate.png.")
 @click.option("--mapping", type=click.Path(dir_okay=False), default=None,
               help="Column/unit mapping (TOML/JSON) for generic logs (not needed for HDF5 ts/acc/gyr[/mag]).")
