@@ -66,7 +66,8 @@ class MargRecord:
     """MARG sensor readings in the sensor (body FLU) frame.
 
     ``mag_uT`` may be None (IMU-only platforms); ``baro_m`` is barometric altitude
-    (m, relative), None when absent.
+    (m, relative), None when absent. ``meta``: what the reader did to the data, e.g.
+    ``meta["plausibility"]`` (:mod:`margnet.io.limits`: the spike mode and the samples masked).
     """
 
     t_s: np.ndarray  # (N,)
@@ -76,6 +77,7 @@ class MargRecord:
     rate_hz: float
     baro_m: np.ndarray | None = None  # (N,)
     source: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n(self) -> int:

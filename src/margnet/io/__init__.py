@@ -4,6 +4,7 @@
 
     from margnet.io import read_log            # any log: Betaflight .bbl/.bfl/CSV, BROAD, generic CSV/HDF5
     rec = read_log("flight.bbl")               # MargRecord (SI units, body FLU)
+    rec = read_log("flight.csv", spikes="mask")  # isolated out-of-range samples interpolated, counted in rec.meta
     from margnet.io import open_database, read_trajectories, read_broad, read_generic
 
 The names below are imported on first use (``import margnet.io`` stays light).
@@ -19,6 +20,8 @@ _EXPORTS = {
     "read_log": "logs", "read_logs": "logs", "load_mapping": "logs", "log_kind": "logs",
     # generic CSV / HDF5
     "read_generic": "generic", "LogMapping": "generic", "ChannelSpec": "generic",
+    # per-sample plausibility limits of every reader
+    "PlausibilityLimits": "limits",
     # Betaflight blackbox
     "read_betaflight_bbl": "betaflight", "read_betaflight_csv": "betaflight", "blackbox_log_count": "betaflight",
     "BetaflightConfig": "betaflight",
@@ -31,7 +34,7 @@ _EXPORTS = {
 }
 
 __all__ = [
-    "BetaflightConfig", "BroadTrial", "ChannelSpec", "Database", "DatabaseWriter", "LogMapping",
+    "BetaflightConfig", "BroadTrial", "ChannelSpec", "Database", "DatabaseWriter", "LogMapping", "PlausibilityLimits",
     "blackbox_log_count", "list_broad_trials", "load_mapping", "log_kind", "open_database",
     "read_betaflight_bbl", "read_betaflight_csv", "read_broad", "read_generic", "read_log", "read_logs",
     "read_reference_results", "read_trajectories", "write_database", "write_trajectories",
@@ -42,6 +45,7 @@ if TYPE_CHECKING:
     from margnet.io.broad import BroadTrial, list_broad_trials, read_broad, read_reference_results
     from margnet.io.database import Database, DatabaseWriter, open_database, write_database
     from margnet.io.generic import ChannelSpec, LogMapping, read_generic
+    from margnet.io.limits import PlausibilityLimits
     from margnet.io.logs import load_mapping, log_kind, read_log, read_logs
     from margnet.io.trajectory import read_trajectories, write_trajectories
 

@@ -52,6 +52,7 @@ from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import MargRecord
 from margnet.io.generic import axes_matrix, check_columns_finite, check_marg
+from margnet.io.limits import PlausibilityLimits, resolve_limits
 
 #: first header line of every blackbox log (also the separator between logs of one file)
 LOG_START = b"H Product:Blackbox flight data recorder by Nicholas Sherlock"
@@ -165,7 +166,7 @@ def _scales(headers: dict, cfg: BetaflightConfig, path, need_acc: bool, need_gyr
 
 # --- conversion -------------------------------------------------------------------------
 def _to_record(cols: dict[str, tuple[np.ndarray, str]], headers: dict, cfg: BetaflightConfig, path,
-               source: str) -> MargRecord:
+               source: str, limits: PlausibilityLimits | None = None) -> MargRecord:
     """SI record from Betaflight fields ``name -> (values, unit)`` (unit "" = as logged)."""
     for req in ("time", "gyroADC[0]", "gyroADC[1]", "gyroADC[2]", "accSmooth[0]", "accSmooth[1]", "accSmooth[2]"):
         if req not in cols:
@@ -215,9 +216,8 @@ def _to_record(cols: dict[str, tuple[np.ndarray, str]], headers: dict, cfg: Beta
     names = {"time": "time", "acc": "accSmooth[0],accSmooth[1],accSmooth[2]",
              "gyr": "gyroADC[0],gyroADC[1],gyroADC[2]", "mag": "magADC[0],magADC[1],magADC[2]", "baro": "BaroAlt"}
     # magADC counts have no logged scale, so the |mag| magnitude test would only test our guess
-    check_marg(rec, path, names, check_units=cfg.check_units, max_gap_factor=cfg.max_gap_factor,
-               mag_magnitude=False)
-    return rec
+    return check_marg(rec, path, names, check_units=cfg.check_units, max_gap_factor=cfg.max_gap_factor,
+                      mag_magnitude=False, limits=limits, axes={"acc": C, "gyr": C, "mag": C})
 
 
 _FIELDS = ("time", "gyroADC[0]", "gyroADC[1]", "gyroADC[2]", "accSmooth[0]", "accSmooth[1]", "accSmooth[2]",
@@ -230,7 +230,8 @@ def is_blackbox_csv(header_line: str) -> bool:
     return "loopIteration" in names and "time" in names and any(n.startswith("gyroADC[") for n in names)
 
 
-def read_betaflight_csv(path, cfg: BetaflightConfig | None = None, headers=None) -> MargRecord:
+def read_betaflight_csv(path, cfg: BetaflightConfig | None = None, headers=None, *,
+                        limits: PlausibilityLimits | None = None, spikes: str | None = None) -> MargRecord:
     """Read a blackbox_decode CSV (``loopIteration, time (us), ..., gyroADC[0], ...``) into SI / FLU.
 
     Parameters
@@ -242,9 +243,11 @@ def read_betaflight_csv(path, cfg: BetaflightConfig | None = None, headers=None)
     headers : dict or path-like, optional
         Log header (``acc_1G``, ``gyro_scale``, ...) as a dict or a headers file; default
         the ``.headers.csv`` beside ``path`` (needed when acc/gyro columns are raw counts).
+    limits, spikes : per-sample plausibility limits and spike mode (:mod:`margnet.io.limits`).
     """
     p = Path(path)
     cfg = cfg or BetaflightConfig()
+    lim = resolve_limits(limits, spikes)
     if not p.is_file():
         raise DataError("log file not found", p)
     try:
@@ -276,7 +279,7 @@ def read_betaflight_csv(path, cfg: BetaflightConfig | None = None, headers=None)
         col = cols[int(mm.group(2)) - 1] if mm and int(mm.group(2)) - 1 < len(cols) else "CSV"
         raise DataError(f"{col}: unreadable value ({msg})", p) from None
     fields = {n: (data[:, k], where[n][1]) for k, n in enumerate(order)}
-    return _to_record(fields, hdr, cfg, p, str(p))
+    return _to_record(fields, hdr, cfg, p, str(p), lim)
 
 
 # --- binary logs (.bbl / .bfl) via orangebox ---------------------------------------------
@@ -305,7 +308,8 @@ def blackbox_log_count(path) -> int:
 
 
 def read_betaflight_bbl(path, cfg: BetaflightConfig | None = None, index: int | None = None,
-                        on_progress: Callable[[float], None] | None = None) -> list[MargRecord]:
+                        on_progress: Callable[[float], None] | None = None, *,
+                        limits: PlausibilityLimits | None = None, spikes: str | None = None) -> list[MargRecord]:
     """Decode a binary blackbox log with ``orangebox`` into one SI / FLU record per log.
 
     Parameters
@@ -315,6 +319,8 @@ def read_betaflight_bbl(path, cfg: BetaflightConfig | None = None, index: int | 
         (Betaflight writes a new log per arming, often with empty ones in between).
     on_progress : callable, optional
         Called with the fraction of the file decoded so far (0..1).
+    limits, spikes : per-sample plausibility limits and spike mode (:mod:`margnet.io.limits`);
+        a message's sample number counts the decoded frames of that log from 0.
 
     A log cut short (no ``End of log`` event, e.g. power loss) keeps the frames read
     before the truncation.
@@ -323,6 +329,7 @@ def read_betaflight_bbl(path, cfg: BetaflightConfig | None = None, index: int | 
 
     p = Path(path)
     cfg = cfg or BetaflightConfig()
+    lim = resolve_limits(limits, spikes)
     n_logs = blackbox_log_count(p)
     todo = [index] if index is not None else list(range(1, n_logs + 1))
     if index is not None and not 1 <= index <= n_logs:
@@ -361,7 +368,7 @@ def read_betaflight_bbl(path, cfg: BetaflightConfig | None = None, index: int | 
                 continue
             arr = np.asarray(rows, dtype=float).reshape(len(rows), len(sel))
             cols = {n: (arr[:, c], "") for c, n in enumerate(idx)}
-            out.append(_to_record(cols, parser.headers, cfg, f"{p} (log {li})" if n_logs > 1 else p, src))
+            out.append(_to_record(cols, parser.headers, cfg, f"{p} (log {li})" if n_logs > 1 else p, src, lim))
     if on_progress is not None:
         on_progress(1.0)
     if not out:

@@ -28,7 +28,9 @@ import numpy as np
 
 from margnet.core.errors import DataError
 from margnet.core.records import MargRecord
+from margnet.io.generic import check_marg
 from margnet.io.h5 import h5_open
+from margnet.io.limits import PlausibilityLimits, resolve_limits
 
 SUFFIXES = (".mat", ".hdf5", ".h5")
 _KEYS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "opt_pos", "movement", "sampling_rate")
@@ -92,15 +94,19 @@ def _vec(d: dict, key: str, width: int, path: Path) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def read_broad(path: str | Path) -> BroadTrial:
+def read_broad(path: str | Path, *, limits: PlausibilityLimits | None = None, spikes: str | None = None) -> BroadTrial:
     """Read one BROAD trial (``.mat`` or ``.hdf5``).
+
+    ``limits`` / ``spikes``: per-sample plausibility limits of the IMU channels and the spike
+    mode (:mod:`margnet.io.limits`; default: out-of-range samples are errors).
 
     Raises
     ------
     DataError
-        Missing file or key, wrong shapes, non-positive rate, NaN in the IMU channels, or a
-        reference that is not unit-norm where finite.
+        Missing file or key, wrong shapes, non-positive rate, NaN in the IMU channels, an IMU
+        sample beyond the plausibility limits, or a reference that is not unit-norm where finite.
     """
+    lim = resolve_limits(limits, spikes)
     p = Path(path)
     if not p.is_file():
         raise DataError("BROAD trial not found", p)
@@ -143,6 +149,8 @@ def read_broad(path: str | Path) -> BroadTrial:
     if isinstance(info, bytes):
         info = info.decode("utf-8", "replace")
     marg = MargRecord(t_s=np.arange(n) / rate, acc_mps2=acc, gyr_rads=gyr, mag_uT=mag, rate_hz=rate, source=str(p))
+    # the checks every reader shares: unit plausibility (gyro vs magnetometer rotation too), per-sample limits
+    check_marg(marg, p, {"time": "sampling_rate", "acc": "imu_acc", "gyr": "imu_gyr", "mag": "imu_mag"}, limits=lim)
     return BroadTrial(name=p.stem, marg=marg, opt_quat=quat, opt_pos=pos, movement=mv.astype(bool),
                       info=str(info))
 

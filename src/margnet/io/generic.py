@@ -24,9 +24,10 @@ the body axes, e.g. for an FRD sensor logging g and deg/s in milliseconds::
     ignore = true                     # an IMU-only log
 
 :func:`check_marg` is the validation every reader applies: finite, strictly increasing
-time without gaps, no NaN, and unit plausibility (``|acc|`` near 9.81 m/s^2, gyro
+time without gaps, no NaN, unit plausibility (``|acc|`` near 9.81 m/s^2, gyro
 magnitudes inside a MEMS gyro's range and consistent with the magnetometer's rotation,
-``|mag|`` near the Earth field). Each failure is one-line
+``|mag|`` near the Earth field) and per-sample limits (:mod:`margnet.io.limits`: sensor
+full-scale ranges; ``[limits]`` table of the mapping). Each failure is one-line
 :class:`~margnet.core.errors.DataError` naming the file and the column.
 """
 
@@ -44,6 +45,7 @@ from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import MargRecord
 from margnet.io.h5 import h5_open
+from margnet.io.limits import PlausibilityLimits, enforce_limits, out_of_range, resolve_limits, without_spikes
 
 # --- units ------------------------------------------------------------------------------
 # factor to SI (s, m/s^2, rad/s, uT, m); keys are matched case-insensitively per channel,
@@ -135,6 +137,8 @@ class LogMapping:
     Empty channel specs fall back to the default names of the module docstring; ``mag`` and
     ``baro`` are optional unless their spec names columns. ``rate_hz`` (Hz) synthesises the
     time axis when the log has no time column. ``axes`` maps the sensor axes to body FLU.
+    ``limits`` (``[limits]`` table) are the per-sample plausibility limits and the spike mode
+    of :mod:`margnet.io.limits`, used for every log kind read with this mapping.
     """
 
     format: Literal["auto", "csv", "hdf5"] = "auto"
@@ -149,6 +153,7 @@ class LogMapping:
     check_units: bool = True
     #: a time step longer than this many median steps is a gap (DataError)
     max_gap_factor: float = 20.0
+    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
 
 _CSV_DEFAULTS = {"time": [["ts"], ["t_s"], ["time"], ["t"]],
@@ -161,8 +166,12 @@ _OPTIONAL = ("mag", "baro")
 
 # --- validation -------------------------------------------------------------------------
 def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, *, check_units: bool = True,
-               max_gap_factor: float = 20.0, min_samples: int = 10, mag_magnitude: bool = True) -> None:
+               max_gap_factor: float = 20.0, min_samples: int = 10, mag_magnitude: bool = True,
+               limits: PlausibilityLimits | None = None, axes: dict[str, np.ndarray] | None = None) -> MargRecord:
     """Validate a MARG record in SI units; raise a one-line DataError naming ``path`` and the column.
+
+    Returns ``rec`` itself: with ``limits.spikes = "mask"`` its isolated out-of-range samples
+    are replaced in place; ``rec.meta["plausibility"]`` records the mode and the counts.
 
     Parameters
     ----------
@@ -177,6 +186,12 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
         A time step above ``max_gap_factor`` x the median step is a gap.
     mag_magnitude : bool
         Check the median ``|mag|`` against the Earth field (off when the count scale is unknown).
+    limits : PlausibilityLimits
+        Per-sample limits and spike mode (:mod:`margnet.io.limits`); default the defaults.
+        The unit checks run first, on the data with the out-of-range samples interpolated, so
+        a lone spike gets the range message and a whole column in a wrong unit the unit one.
+    axes : dict
+        Per channel the matrix ``C`` of ``v_FLU = C @ v_file`` (messages name the file's column).
     """
     names = names or {}
     nm = {k: names.get(k, k) for k in ("time", "acc", "gyr", "mag", "baro")}
@@ -208,8 +223,13 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
         if a.shape != want:
             raise DataError(f"{nm[key]}: shape {a.shape}, expected {want}", path)
         check_columns_finite(nm[key], a, path)
+    lim = limits if limits is not None else PlausibilityLimits()
+    bad = out_of_range(rec, lim)
     if check_units:
-        _check_units(rec, path, nm, mag_magnitude)
+        # on the data without the out-of-range samples: one 1e30 must not read as a unit error
+        _check_units(without_spikes(rec, bad), path, nm, mag_magnitude)
+    rec.meta["plausibility"] = enforce_limits(rec, bad, lim, path, nm, axes)
+    return rec
 
 
 def check_columns_finite(name: str, a: np.ndarray, path) -> None:
@@ -300,7 +320,8 @@ def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotat
 
 
 # --- reading ----------------------------------------------------------------------------
-def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, ...] = ("acc", "gyr")) -> MargRecord:
+def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, ...] = ("acc", "gyr"), *,
+                 limits: PlausibilityLimits | None = None, spikes: str | None = None) -> MargRecord:
     """Read a generic CSV or HDF5 MARG log into a :class:`MargRecord` (SI, body FLU), validated.
 
     Parameters
@@ -312,9 +333,13 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
     required : tuple of str
         Channels that must be present (``"mag"`` for a model that uses the magnetometer);
         a missing one raises a DataError naming the column(s) looked for.
+    limits : PlausibilityLimits, optional
+        Per-sample limits (default ``mapping.limits``); ``spikes`` ("error" / "mask")
+        overrides their spike mode (:mod:`margnet.io.limits`).
     """
     p = Path(path)
     m = mapping or LogMapping()
+    lim = resolve_limits(limits if limits is not None else m.limits, spikes)
     if not p.is_file():
         raise DataError("log file not found", p)
     fmt = m.format
@@ -335,6 +360,7 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
         check_columns_finite(names[ch], a, p)
     C_all = axes_matrix(m.axes, "axes", p)
     si: dict[str, np.ndarray] = {}
+    axes: dict[str, np.ndarray] = {}
     for ch in ("acc", "gyr", "mag", "baro"):
         if ch not in raw:
             continue
@@ -346,12 +372,13 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
         else:
             C = axes_matrix(spec.axes, f"{ch}.axes", p) if spec.axes else C_all
             v = (v * f) @ C.T
+            axes[ch] = C
         si[ch] = v
     rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 0.0
     rec = MargRecord(t_s=t, acc_mps2=si["acc"], gyr_rads=si["gyr"], mag_uT=si.get("mag"), rate_hz=rate,
                      baro_m=si.get("baro"), source=str(p))
-    check_marg(rec, p, names, check_units=m.check_units, max_gap_factor=m.max_gap_factor)
-    return rec
+    return check_marg(rec, p, names, check_units=m.check_units, max_gap_factor=m.max_gap_factor, limits=lim,
+                      axes=axes)
 
 
 def _chosen(spec: ChannelSpec, defaults: list) -> tuple[list, bool]:

@@ -12,7 +12,9 @@ other ``.csv`` / HDF5       generic reader with the mapping (or its defaults)
 
 A mapping file (TOML/JSON) holds the :class:`~margnet.io.generic.LogMapping` keys at top
 level and, optionally, a ``[betaflight]`` table of
-:class:`~margnet.io.betaflight.BetaflightConfig` keys.
+:class:`~margnet.io.betaflight.BetaflightConfig` keys and a ``[limits]`` table of
+:class:`~margnet.io.limits.PlausibilityLimits` (per-sample limits and spike mode, used for
+every kind of log).
 """
 
 from __future__ import annotations
@@ -25,21 +27,30 @@ from margnet.core.errors import ConfigError, DataError
 from margnet.core.records import MargRecord
 from margnet.io.betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
 from margnet.io.broad import read_broad
-from margnet.io.generic import LogMapping, read_generic
+from margnet.io.generic import LogMapping, axes_matrix, read_generic
 from margnet.io.h5 import h5_open
+from margnet.io.limits import PlausibilityLimits, resolve_limits
 
 _H5 = (".h5", ".hdf5", ".hdf")
 
 
 def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
-    """Read a mapping file: generic keys at top level, Betaflight options under ``[betaflight]``."""
+    """Read a mapping file: generic keys at top level, Betaflight options under ``[betaflight]``.
+
+    The axes specs are checked here, so a bad one names the mapping file (not the log).
+    """
     p = Path(path)
     data = read_config_file(p, "mapping file")
     bf = data.pop("betaflight", {})
     try:
-        return from_dict(LogMapping, data, "mapping"), from_dict(BetaflightConfig, bf, "mapping.betaflight")
-    except ConfigError as e:
+        lm, bc = from_dict(LogMapping, data, "mapping"), from_dict(BetaflightConfig, bf, "mapping.betaflight")
+        specs = [("axes", lm.axes), ("betaflight.axes", bc.axes)]
+        specs += [(f"{ch}.axes", getattr(lm, ch).axes) for ch in ("acc", "gyr", "mag") if getattr(lm, ch).axes]
+        for where, axes in specs:
+            axes_matrix(axes, where)
+    except (ConfigError, DataError) as e:
         raise ConfigError(str(e), p) from None
+    return lm, bc
 
 
 def log_kind(path) -> str:
@@ -64,7 +75,8 @@ def log_kind(path) -> str:
     return "betaflight-csv" if is_blackbox_csv(first) else "generic-csv"
 
 
-def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on_progress=None) -> list[MargRecord]:
+def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on_progress=None, *,
+              limits: PlausibilityLimits | None = None, spikes: str | None = None) -> list[MargRecord]:
     """Every log in a file as SI / body-FLU records (several for a multi-log ``.bbl``).
 
     Parameters
@@ -75,20 +87,26 @@ def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on
         Channels a caller needs (e.g. ``("acc", "gyr", "mag")``); a missing one raises DataError.
     on_progress : callable, optional
         ``f(fraction)`` while a binary blackbox log decodes (the slow case).
+    limits : PlausibilityLimits, optional
+        Per-sample plausibility limits for every log kind (default: the mapping's ``[limits]``).
+    spikes : {"error", "mask"}, optional
+        Overrides ``limits.spikes``: ``"mask"`` replaces isolated out-of-range samples by
+        linear interpolation and counts them in ``record.meta["plausibility"]``.
     """
     lm, bf = _resolve(mapping)
+    lim = resolve_limits(limits if limits is not None else lm.limits, spikes)
     p = Path(path)
     kind = log_kind(p)
     if kind == "betaflight-bbl":
-        recs = read_betaflight_bbl(p, bf, on_progress=on_progress)
+        recs = read_betaflight_bbl(p, bf, on_progress=on_progress, limits=lim)
     elif kind == "betaflight-csv":
-        recs = [read_betaflight_csv(p, bf)]
+        recs = [read_betaflight_csv(p, bf, limits=lim)]
     elif kind == "broad":
-        recs = [read_broad(p).marg]
+        recs = [read_broad(p, limits=lim).marg]
     else:
         if kind == "generic-hdf5" and lm.format == "auto":
             lm = dataclasses.replace(lm, format="hdf5")
-        return [read_generic(p, lm, required)]
+        return [read_generic(p, lm, required, limits=lim)]
     for r in recs:
         for ch, attr in (("mag", "mag_uT"), ("baro", "baro_m")):
             if ch in required and getattr(r, attr) is None:
@@ -97,9 +115,10 @@ def read_logs(path, mapping=None, required: tuple[str, ...] = ("acc", "gyr"), on
     return recs
 
 
-def read_log(path, mapping=None, index: int = 1, required: tuple[str, ...] = ("acc", "gyr")) -> MargRecord:
+def read_log(path, mapping=None, index: int = 1, required: tuple[str, ...] = ("acc", "gyr"), *,
+             limits: PlausibilityLimits | None = None, spikes: str | None = None) -> MargRecord:
     """One log of a file (``index`` is 1-based among the usable logs); see :func:`read_logs`."""
-    recs = read_logs(path, mapping, required)
+    recs = read_logs(path, mapping, required, limits=limits, spikes=spikes)
     if not 1 <= index <= len(recs):
         raise DataError(f"log index {index} out of range (the file holds {len(recs)} usable logs)", path)
     return recs[index - 1]
@@ -114,4 +133,6 @@ def _resolve(mapping) -> tuple[LogMapping, BetaflightConfig]:
         return LogMapping(), mapping
     if isinstance(mapping, tuple):
         return mapping
+    if isinstance(mapping, PlausibilityLimits):
+        return dataclasses.replace(LogMapping(), limits=mapping), BetaflightConfig()
     return load_mapping(mapping)
