@@ -94,13 +94,21 @@ def info(path, json_path):
     from margnet.dataset import Dataset, describe
 
     d = describe(Dataset.open(path))
-    click.echo(f"{d['path']}: {d['rate_hz']:g} Hz (decimation {d['decimation']}, "
-               f"anti-alias delay {1e3 * d['group_delay_s']:.2f} ms)")
-    click.echo(f"source {d['source_db']} sha256 {d['source_db_sha256'][:16]}..., seed {d['seed']}, "
-               f"code {d['code_version']}")
+    delay = d["group_delay_s"]
+    delay = f"{1e3 * delay:.2f} ms" if isinstance(delay, (int, float)) else "unknown"
+    sha = d["source_db_sha256"]
+    sha = f"{sha[:16]}..." if isinstance(sha, str) and sha else "unknown"
+    click.echo(f"{d['path']}: {d['rate_hz']:g} Hz (decimation {_known(d['decimation'])}, anti-alias delay {delay})")
+    click.echo(f"source {_known(d['source_db'])} sha256 {sha}, seed {_known(d['seed'])}, "
+               f"code {_known(d['code_version'])}")
     click.echo("channels " + " ".join(d["channels"]))
     for k in ("train", "validation", "test"):
         click.echo(f"{k:<10} {d['scenarios'][k]:>4} scenarios {d['samples'][k]:>9} samples "
                    f"{100 * d['fractions'][k]:5.1f} %")
     if json_path:
         write_json_atomic(json_path, d)
+
+
+def _known(v) -> str:
+    """A provenance value for display; ``unknown`` where the file does not record it."""
+    return "unknown" if v is None or v == "" else str(v)

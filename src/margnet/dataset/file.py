@@ -61,6 +61,9 @@ class Dataset:
                     raise DataError(f"missing group '/{grp}'", p)
             attrs = {k: (get_json_attr(f, k) if k in ("config", "columns") else _plain(v))
                      for k, v in f.attrs.items()}
+            rate = attrs.get("rate_hz")
+            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (np.isfinite(rate) and rate > 0):
+                raise DataError(f"attribute 'rate_hz' is missing or not a positive rate ({rate!r})", p)
             names = list(f["scenarios"])
             kinds, lengths, tok_sets = {}, {}, []
             for name in names:
@@ -95,7 +98,8 @@ class Dataset:
 
     @property
     def decimation(self) -> int:
-        return int(self.attrs["decimation"])
+        """Integer decimation of the source database (0 for a polyphase-resampled dataset, e.g. BROAD)."""
+        return int(self.attrs.get("decimation", 0))
 
     @property
     def config(self) -> dict[str, Any]:
@@ -193,12 +197,12 @@ def _plain(v):
 
 
 def describe(ds: Dataset) -> dict[str, Any]:
-    """Summary of a dataset (``margnet dataset info``)."""
+    """Summary of a dataset (``margnet dataset info``); provenance a file lacks is None."""
     total = ds.n_samples("all")
     return {
-        "path": str(ds.path), "rate_hz": ds.rate_hz, "decimation": ds.decimation,
+        "path": str(ds.path), "rate_hz": ds.rate_hz, "decimation": ds.attrs.get("decimation"),
         "source_db": ds.attrs.get("source_db"), "source_db_sha256": ds.attrs.get("source_db_sha256"),
-        "seed": ds.seed, "code_version": ds.attrs.get("code_version"),
+        "seed": ds.attrs.get("seed"), "code_version": ds.attrs.get("code_version"),
         "group_delay_s": ds.attrs.get("group_delay_s"), "channels": ds.tokens,
         "scenarios": {s: len(ds.splits[s]) for s in SPLITS},
         "samples": {s: ds.n_samples(s) for s in SPLITS},

@@ -78,15 +78,42 @@ class ChannelConfig:
         if self.imuf_window < 1:
             raise ValueError(f"imuf_window must be >= 1, got {self.imuf_window}")
 
-    def factor(self, raw_rate_hz: float) -> int:
-        """Decimation factor for a database sampled at ``raw_rate_hz``."""
+    def factor(self, raw_rate_hz: float, exact: bool = True) -> int:
+        """Decimation factor for a database sampled at ``raw_rate_hz``.
+
+        With ``exact`` (the dataset build) ``raw_rate_hz / D`` must be ``rate_hz`` itself, or
+        ``rate_hz`` as printed with the digits given (``166.67``, ``83.3`` for 1000/6, 1000/12): a
+        ConfigError names the rates instead of ``--rate 7`` quietly becoming 1000/143 = 6.99301 Hz.
+        ``exact=False`` keeps :func:`~margnet.features.imuf.decimation_factor`'s 0.1 % (measured log rates).
+        """
         if self.decimation is not None and self.rate_hz is not None:
             d = decimation_factor(raw_rate_hz, decimation=self.decimation)
             if decimation_factor(raw_rate_hz, self.rate_hz) != d:
                 raise ConfigError(f"rate_hz {self.rate_hz:g} and decimation {d} disagree for a "
                                   f"{raw_rate_hz:g} Hz database")
-            return d
-        return decimation_factor(raw_rate_hz, self.rate_hz, self.decimation)
+        else:
+            d = decimation_factor(raw_rate_hz, self.rate_hz, self.decimation)
+        if exact and self.rate_hz is not None and not rate_as_printed(raw_rate_hz / d, self.rate_hz):
+            near = ", ".join(f"{raw_rate_hz / k:.6g}" for k in (d - 1, d, d + 1) if k >= 1)
+            raise ConfigError(f"rate {self.rate_hz:g} Hz: {raw_rate_hz:g} Hz / {d} = {raw_rate_hz / d:.6g} Hz, not "
+                              f"{self.rate_hz:g} Hz; the nearest rates {raw_rate_hz:g} Hz divides into are {near} Hz "
+                              f"(give one of them as printed, or a decimation factor)")
+        return d
+
+
+def rate_as_printed(achieved_hz: float, requested_hz: float) -> bool:
+    """True when ``requested_hz`` is ``achieved_hz`` (1e-9 relative) or its rounding to the decimals given.
+
+    ``166.67`` and ``83.3`` stand for 1000/6 and 1000/12; a whole number (``7``, ``7.0``) must be exact.
+    """
+    a, r = float(achieved_hz), float(requested_hz)
+    if abs(a - r) <= 1e-9 * abs(r):
+        return True
+    text = repr(r)
+    if "e" in text or "." not in text:
+        return False
+    decimals = len(text.split(".")[1].rstrip("0"))
+    return decimals > 0 and abs(a - r) <= 0.5 * 10.0 ** -decimals * (1 + 1e-9)
 
 
 @dataclass
@@ -167,10 +194,12 @@ class Resampler:
 def resampler(raw_rate_hz: float, cfg: ChannelConfig | None = None, max_denominator: int = 1000) -> Resampler:
     """The :class:`Resampler` taking ``raw_rate_hz`` to the NN rate of ``cfg``.
 
-    An integer ratio (within 0.1 %, :meth:`ChannelConfig.factor`) uses the database's decimation
+    An integer ratio (:meth:`ChannelConfig.factor`, exact) uses the database's decimation
     with ``cfg.antialias``, so a 1 kHz log gets exactly the channels of a simulated database;
     otherwise ``rate_hz / raw_rate_hz`` must be a fraction ``up / down`` with ``down <=
-    max_denominator`` to 1e-9 relative (2000/7 Hz -> 100 Hz is 7/20).
+    max_denominator`` to 1e-9 relative (2000/7 Hz -> 100 Hz is 7/20; 1000 Hz -> 7 Hz is 7/1000,
+    not the decimation by 143 to 6.99301 Hz); failing both, an integer ratio within 0.1 % (a
+    measured log rate such as 999.5 Hz) is decimated.
 
     Raises
     ------
@@ -193,6 +222,11 @@ def resampler(raw_rate_hz: float, cfg: ChannelConfig | None = None, max_denomina
         raise ConfigError(f"NN rate {rate:g} Hz is above the raw rate {raw:g} Hz")
     fr = Fraction(rate / raw).limit_denominator(max_denominator)
     if fr.numerator == 0 or abs(fr.numerator / fr.denominator * raw - rate) > 1e-9 * rate:
+        try:  # a measured rate a hair off an integer multiple (0.1 %)
+            d = cfg.factor(raw, exact=False)
+            return Resampler(raw, raw / d, factor=d, **common)
+        except ConfigError:
+            pass
         raise ConfigError(f"{rate:g} Hz / {raw:.8g} Hz is not a ratio of small integers (resample the log to a "
                           f"uniform rate such as {rate * round(raw / rate):g} Hz first)")
     return Resampler(raw, rate, factor=None, up=fr.numerator, down=fr.denominator, **common)
