@@ -225,14 +225,16 @@ def tune_cmd(db_path, out_path, config_path, no_progress):
 # --- run ---------------------------------------------------------------------------------
 
 
-def _load_input(db_path, scenario, broad_path, log_path):
-    """(MargRecord, description) from exactly one of the sources."""
+def _load_input(db_path, scenario, broad_path, log_path, spikes=None):
+    """(MargRecord, description) from exactly one of the sources; ``spikes`` = the readers' spike mode."""
     from margnet.core.errors import ConfigError
 
     given = [x is not None for x in (db_path, broad_path, log_path)]
     if sum(given) != 1:
         raise ConfigError("give exactly one input: --db (with --scenario), --broad or --log")
     if db_path is not None:
+        if spikes is not None:
+            raise ConfigError("--mask-spikes only applies to --broad and --log (a database is simulated)")
         from margnet.io.database import open_database
 
         with open_database(db_path) as db:
@@ -243,10 +245,10 @@ def _load_input(db_path, scenario, broad_path, log_path):
     if broad_path is not None:
         from margnet.io.broad import read_broad
 
-        return read_broad(broad_path).marg, str(broad_path)
-    from margnet.io.generic import read_generic
+        return read_broad(broad_path, spikes=spikes).marg, str(broad_path)
+    from margnet.io.logs import read_log
 
-    return read_generic(log_path), str(log_path)
+    return read_log(log_path, spikes=spikes), str(log_path)
 
 
 @filters.command("run")
@@ -254,14 +256,17 @@ def _load_input(db_path, scenario, broad_path, log_path):
 @click.option("--scenario", default=None, help="Scenario of --db (default: the first).")
 @click.option("--broad", "broad_path", type=click.Path(dir_okay=False), default=None, help="A BROAD .mat/.hdf5 trial.")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False), default=None,
-              help="A generic MARG log (HDF5 ts/acc/gyr/mag or CSV, see margnet.io.generic).")
+              help="A MARG log: generic HDF5 ts/acc/gyr/mag or CSV (margnet.io.generic), Betaflight, BROAD.")
 @click.option("--filter", "names", multiple=True, default=TABLE_FILTERS, show_default=True,
               help="Filter(s) to run: EKF GRD VQF EKF6 GRD6 VQF6 (repeat the option).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="FilterConfig TOML/JSON.")
 @click.option("--out", "out_path", type=OutputFile(), required=True, help="Output HDF5 file.")
+@click.option("--mask-spikes", is_flag=True,
+              help="Replace isolated samples of --broad / --log beyond the sensors' plausible range (2 x 16 g, "
+                   "1.5 x 4000 deg/s, 5000 uT) by linear interpolation and count them, instead of failing.")
 @json_option
-def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_path, json_path):
+def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_path, mask_spikes, json_path):
     """Run filters on one recording and write quaternions, Euler angles and external acceleration (HDF5)."""
     import numpy as np
 
@@ -275,7 +280,8 @@ def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_pat
     if bad:
         raise ConfigError(f"unknown filter {bad[0]!r} (valid: {', '.join(FILTERS)})")
     fcfg = _load_filter_config(config_path)
-    marg, source = _load_input(db_path, scenario, broad_path, log_path)
+    marg, source = _load_input(db_path, scenario, broad_path, log_path, "mask" if mask_spikes else None)
+    plaus = marg.meta.get("plausibility")
     recs = [run_filter(n, marg, fcfg) for n in dict.fromkeys(names)]
     with h5_create(out_path) as f:
         f.attrs["format"] = "margnet-orientation/1"
@@ -284,6 +290,8 @@ def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_pat
         f.attrs["rate_hz"] = float(marg.rate_hz)
         f.attrs["seed"] = -1  # deterministic filters: no random draws
         put_json_attr(f, "config", to_dict(fcfg))
+        if plaus is not None:
+            put_json_attr(f, "plausibility", plaus)
         put(f, "t_s", np.asarray(marg.t_s, dtype=np.float64), unit="s")
         for r in recs:
             g = f.create_group(r.name)
@@ -292,6 +300,12 @@ def run_cmd(db_path, scenario, broad_path, log_path, names, config_path, out_pat
             put(g, "acc_ext_mps2", r.acc_ext_mps2, unit="m/s2", frame="world ENU, gravity removed (eq. 7)")
     summary = {"out": str(out_path), "source": source, "n": marg.n, "rate_hz": marg.rate_hz,
                "filters": [r.name for r in recs]}
+    if plaus is not None:
+        summary.update(spikes=plaus["spikes"], spikes_masked=plaus["masked_total"], plausibility=plaus)
+        if plaus["masked_total"]:
+            from margnet.io.limits import masked_summary
+
+            console.print(f"[yellow]{source}: masked {masked_summary(plaus)} by linear interpolation[/yellow]")
     if json_path:
         write_json_atomic(json_path, summary)
     console.print(f"wrote {out_path}: {', '.join(summary['filters'])} on {marg.n} samples of {source}")

@@ -12,6 +12,20 @@ import numpy as np
 from margnet.cli.common import OutputDir, OutputFile, console, json_option, progress
 from margnet.core.errors import ConfigError
 
+MASK_SPIKES_HELP = ("Replace isolated samples beyond the sensors' plausible range ([limits] of the mapping: "
+                    "2 x 16 g, 1.5 x 4000 deg/s, 5000 uT) by linear interpolation and count them in the "
+                    "output, instead of failing.")
+
+
+def _spike_note(recs) -> None:
+    """Warn (stderr) about the samples spike masking replaced; the JSON outputs carry the counts."""
+    from margnet.io.limits import masked_summary
+
+    for r in recs:
+        text = masked_summary(r)
+        if text:
+            console.print(f"[yellow]{r.source}: masked {text} by linear interpolation[/yellow]")
+
 
 def _load_rough_config(path):
     """RoughConfig from a TOML/JSON file: a ``[rough]`` table if there is one, else the top level."""
@@ -50,8 +64,9 @@ def rough():
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="RoughConfig (TOML/JSON, top level or a [rough] table).")
 @click.option("--name", default=None, help="Trajectory name (default: the log file stem; _NN per log).")
+@click.option("--mask-spikes", is_flag=True, help=MASK_SPIKES_HELP)
 @json_option
-def rough_log(log, out, mapping, config_path, name, json_path):
+def rough_log(log, out, mapping, config_path, name, mask_spikes, json_path):
     """Rough pose of a real LOG -> bench trajectory file for `margnet simulate --from`.
 
     Attitude by Betaflight's Mahony filter, X/Y by double integration with 0.03 Hz
@@ -60,16 +75,18 @@ def rough_log(log, out, mapping, config_path, name, json_path):
     """
     from margnet.core.config import to_dict
     from margnet.core.provenance import code_version, write_json_atomic
+    from margnet.io.limits import resolve_limits
     from margnet.io.logs import load_mapping, log_kind, read_logs
     from margnet.io.trajectory import write_trajectories
     from margnet.trajectories.rough import rough_trajectory
 
     cfg = _load_rough_config(config_path)
     maps = load_mapping(mapping) if mapping else None
+    limits = resolve_limits(maps[0].limits if maps else None, "mask" if mask_spikes else None)
     kind = log_kind(log)
     with progress() as pb:
         task = pb.add_task("reading log", total=1000, info=Path(log).name)
-        recs = read_logs(log, maps, on_progress=lambda f: pb.update(task, completed=int(1000 * f)))
+        recs = read_logs(log, maps, on_progress=lambda f: pb.update(task, completed=int(1000 * f)), limits=limits)
         pb.update(task, completed=1000)
         stem = name or Path(log).stem
         trajs, summary = [], []
@@ -77,16 +94,21 @@ def rough_log(log, out, mapping, config_path, name, json_path):
         for i, rec in enumerate(recs, 1):
             tname = stem if len(recs) == 1 else f"{stem}_{i:02d}"
             tr, res = rough_trajectory(rec, cfg, tname)
-            tr.meta.update({"log_kind": kind, "log_index": i})
+            plaus = rec.meta.get("plausibility", {})
+            tr.meta.update({"log_kind": kind, "log_index": i, "spikes": limits.spikes,
+                            "spikes_masked": plaus.get("masked", {})})
             trajs.append(tr)
             q = tr.q_d
             summary.append({"name": tname, "source": rec.source, "samples_in": rec.n, "rate_in_hz": rec.rate_hz,
+                            "spikes": limits.spikes, "spikes_masked": plaus.get("masked_total", 0),
+                            "plausibility": plaus,
                             "samples_out": tr.n, "duration_s": tr.duration_s, "z_mode": res.meta["z_mode"],
                             "has_mag": rec.mag_uT is not None, "has_baro": rec.baro_m is not None,
                             "range_m": [float(v) for v in np.ptp(q[:, :3], axis=0)],
                             "range_deg": [float(v) for v in np.rad2deg(np.ptp(q[:, 3:], axis=0))]})
             pb.update(task, advance=1, info=tname)
-    config = {"rough": to_dict(cfg)}
+    _spike_note(recs)
+    config = {"rough": to_dict(cfg), "limits": to_dict(limits)}
     if maps is not None:
         config["mapping"] = {"generic": to_dict(maps[0]), "betaflight": to_dict(maps[1])}
     write_trajectories(out, trajs, config=config, source=str(log))
@@ -95,7 +117,8 @@ def rough_log(log, out, mapping, config_path, name, json_path):
                    f"{cfg.out_rate_hz:g} Hz ({s['duration_s']:.1f} s), z: {s['z_mode']}, mag: "
                    f"{'yes' if s['has_mag'] else 'no'}, range x/y/z "
                    + "/".join(f"{v:.2f}" for v in s["range_m"]) + " m, roll/pitch/yaw "
-                   + "/".join(f"{v:.0f}" for v in s["range_deg"]) + " deg")
+                   + "/".join(f"{v:.0f}" for v in s["range_deg"]) + " deg"
+                   + (f", spikes masked: {s['spikes_masked']}" if s["spikes"] == "mask" else ""))
     console.print(f"wrote {len(trajs)} trajectories to {out}")
     if json_path:
         write_json_atomic(json_path, {"out": str(out), "code_version": code_version(), "config": config,
@@ -294,8 +317,10 @@ def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="EstimateConfig (TOML/JSON, top level or an [estimate] table).")
 @click.option("--no-plot", is_flag=True, help="Skip estimate.png.")
+@click.option("--mask-spikes", is_flag=True, help=MASK_SPIKES_HELP)
 @json_option
-def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, config_path, no_plot, json_path):
+def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, config_path, no_plot, mask_spikes,
+             json_path):
     """Acceleration, velocity and position (world ENU) of LOG with a trained MODEL.
 
     The model's channels are computed as its dataset did (rate change, filters at the NN
@@ -305,6 +330,9 @@ def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, conf
     import dataclasses
 
     from margnet.core.provenance import write_json_atomic
+    from margnet.io.betaflight import BetaflightConfig
+    from margnet.io.generic import LogMapping
+    from margnet.io.limits import masked_summary
     from margnet.io.logs import load_mapping
     from margnet.real.estimate import EstimateConfig, estimate_log, write_outputs
 
@@ -325,6 +353,10 @@ def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, conf
         changes["plot"] = False
     cfg = dataclasses.replace(cfg, **changes)
     maps = load_mapping(mapping) if mapping else None
+    if mask_spikes:
+        # the reader's spike mode travels in the mapping's [limits], through estimate_log to read_log
+        lm, bf = maps or (LogMapping(), BetaflightConfig())
+        maps = (dataclasses.replace(lm, limits=dataclasses.replace(lm.limits, spikes="mask")), bf)
     with progress() as pb:
         task = pb.add_task("estimate", total=2, info=Path(log).name)
         res = estimate_log(log, model, cfg, maps, states=init_path, index=index)
@@ -339,6 +371,9 @@ def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, conf
                + "/".join(f"{x:.2f}" for x in p[-1]) + " m")
     if m["dataset_config"]["source"] != "model file":
         console.print(f"[yellow]channels: {m['dataset_config']['source']}[/yellow]")
+    masked = masked_summary(m.get("plausibility") or {})
+    if masked:
+        console.print(f"[yellow]{Path(log).name}: masked {masked} by linear interpolation[/yellow]")
     console.print(f"wrote {', '.join(Path(f).name for f in files.values())} to {out_dir}")
     if json_path:
         write_json_atomic(json_path, {**m, "files": files})

@@ -296,7 +296,8 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
         "has_mag": m.mag_uT is not None, "reset": "states" if starts else cfg.reset,
         "windows": int(win.max() + 1) if win.size else 0, "rest_fraction": float(np.mean(win < 0)),
         "config": to_dict(cfg), "dataset_config": {"source": dinfo["source"], "config": to_dict(dcfg)},
-        "prepare": pinfo, "duration_s": float(t[-1]), "samples": int(t.shape[0]),
+        "prepare": pinfo, "plausibility": rec.meta.get("plausibility", {}),
+        "duration_s": float(t[-1]), "samples": int(t.shape[0]),
         "wall_s": time.perf_counter() - t0,
     }
     return EstimateRecord(t_s=t, acc_mps2=acc, vel_mps=vel, pos_m=pos, quat_wxyz=quat, window=win,
