@@ -7,7 +7,15 @@ import pytest
 
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import GRAVITY_MPS2, quat_from_euler, quat_rotate
-from margnet.features.bias import BaroConfig, BiasConfig, baro_fuse_z, bias_correct, still_mask
+from margnet.features.bias import (
+    BaroConfig,
+    BiasConfig,
+    baro_fuse_z,
+    baro_kalman_z,
+    bias_correct,
+    lowpass,
+    still_mask,
+)
 
 RATE = 100.0
 
@@ -103,6 +111,46 @@ def test_baro_fusion_learns_a_vertical_bias():
         baro_fuse_z(est, z[:-1], RATE)
 
 
+@pytest.mark.parametrize("output", ["bias", "effective"])
+def test_baro_fusion_is_exact_for_consistent_constant_acceleration(output):
+    # a_z = c and the altitude z0 + c t^2 / 2: the filter's prediction is exact, every innovation is
+    # zero, so the bias stays 0 and the output is the input, in both modes
+    t = np.arange(2000) / RATE
+    c = 0.7
+    out, corr = baro_fuse_z(np.full(t.size, c), 3.0 + 0.5 * c * t**2, RATE, BaroConfig(output=output))
+    np.testing.assert_allclose(out, c, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(corr, 0.0, rtol=0, atol=1e-8)
+
+
+def test_effective_acceleration_integrates_to_the_filter_velocity():
+    rng = np.random.default_rng(6)
+    t = np.arange(int(30 * RATE)) / RATE
+    a_z = 0.8 * np.sin(0.7 * t) + 0.3 + 0.05 * rng.normal(size=t.size)
+    baro = -0.8 / 0.49 * np.sin(0.7 * t) + 0.8 / 0.7 * t + 0.05 * rng.normal(size=t.size)
+    cfg = BaroConfig(output="effective", lp_tau_s=0.0)
+    x = baro_kalman_z(a_z, baro, RATE, cfg)
+    out, corr = baro_fuse_z(a_z, baro, RATE, cfg)
+    # unfiltered, the effective acceleration is the filter's velocity increment per step (telescoping sum)
+    np.testing.assert_allclose(np.cumsum(out[1:]) / RATE, x[1:, 1] - x[0, 1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out + corr, a_z, rtol=0, atol=1e-12)
+    # with the low-pass: input + LP(effective - input), the low-pass started at the first sample
+    lp = baro_fuse_z(a_z, baro, RATE, BaroConfig(output="effective", lp_tau_s=1.0))[0]
+    np.testing.assert_allclose(lp, a_z + lowpass(out - a_z, 1.0, RATE), rtol=0, atol=1e-12)
+
+
+def test_effective_acceleration_removes_a_vertical_bias_from_position():
+    rng = np.random.default_rng(7)
+    t = np.arange(int(60 * RATE)) / RATE
+    a_true = 0.8 * np.sin(0.7 * t)
+    z = -0.8 / 0.49 * np.sin(0.7 * t) + 0.8 / 0.7 * t
+    est = a_true + 0.25  # a constant bias: 12.5 m of position error after 10 s
+    out, _ = baro_fuse_z(est, z + 0.05 * rng.normal(size=t.size), RATE,
+                         BaroConfig(output="effective", q_bias=1e-4, lp_tau_s=1.0))
+    e = out[-1000:] - a_true[-1000:]  # the last 10 s, integrated twice from the true state
+    drift = np.cumsum(np.cumsum(e) / RATE) / RATE
+    assert abs(e.mean()) < 0.03 and np.abs(drift).max() < 0.5
+
+
 def test_configs_are_checked():
     with pytest.raises(ConfigError, match="mode"):
         BiasConfig(mode="always")
@@ -110,6 +158,10 @@ def test_configs_are_checked():
         BiasConfig(tau_s=0.0)
     with pytest.raises(ConfigError, match="sigma_baro_m"):
         BaroConfig(sigma_baro_m=float("nan"))
+    with pytest.raises(ConfigError, match="output"):
+        BaroConfig(output="both")
+    with pytest.raises(ConfigError, match="lp_tau_s"):
+        BaroConfig(lp_tau_s=-1.0)
 
 
 def test_correct_channels_uses_the_filter_attitude_and_baro():

@@ -47,7 +47,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     """
     from pathlib import Path
 
-    from margnet.core.errors import ConfigError
+    from margnet.core.errors import ConfigError, ModelFileError
     from margnet.core.provenance import code_version, write_json_atomic
     from margnet.export import c_model as xc
     from margnet.export import cbuild as xb
@@ -59,6 +59,8 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     if iterations < 1:
         raise ConfigError("--iterations must be >= 1")
     est = Estimator.load(model)
+    if est.kind != "network":
+        raise ModelFileError("the default estimator has no C export yet; export a paper network", model)
     cm = xc.model_code(est, source=Path(model).name)
     summary: dict = {"model": str(model), "arch": est.arch.label, "spec": est.spec, "code_version": code_version(),
                      "parameters": cm.parameters, "weight_bytes": cm.weight_bytes, "const_bytes": cm.const_bytes,

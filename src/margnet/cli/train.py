@@ -13,38 +13,107 @@ def _fmt_r(r: dict) -> str:
     return "  ".join(f"{k} {r[k]:.4f}" for k in ("X", "Y", "Z", "A"))
 
 
+PAPER_ONLY = ("--trainer", "--init", "--no-scaling", "--device", "--max-time")
+
+
 @click.command("train")
 @click.argument("dataset_path", metavar="DATASET", type=click.Path(dir_okay=False))
 @click.option("--arch", type=click.Choice(["cfnn1", "cfnn2", "ftdnn"]), default=None,
-              help="Network: cascade-forward with 1 / 2 hidden layers, or focused time-delay (default cfnn2).")
-@click.option("--hidden", type=int, default=None, help="Neurons per hidden layer (default 34).")
-@click.option("--inputs", "spec", default="AccGyrMagGRDeIMUf", show_default=True,
-              help="Channel spec of the network inputs (see `margnet channels`).")
+              help="A paper network: cascade-forward with 1 / 2 hidden layers, or focused time-delay "
+                   "(default cfnn2 when --inputs or --hidden is given).")
+@click.option("--hidden", type=int, default=None, help="Paper network: neurons per hidden layer (default 34).")
+@click.option("--inputs", "spec", default=None,
+              help="Paper network: channel spec of the inputs (default AccGyrMagGRDeIMUf; see `margnet channels`).")
 @click.option("--trainer", type=click.Choice(["fast", "lm"]), default=None,
-              help="fast: Adam + early stopping (default); lm: Levenberg-Marquardt as MATLAB trainlm.")
+              help="Paper network: fast = Adam + early stopping (default); lm = Levenberg-Marquardt as MATLAB trainlm.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the weights and batch order.")
-@click.option("--repeats", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Train seeds seed, seed+1, ...; report mean +- sd; save the best-validation model.")
-@click.option("--max-epochs", type=click.IntRange(min=1), default=None, help="Epoch limit of the trainer.")
-@click.option("--max-time", "max_time", type=float, default=None, help="Training time limit per network, s.")
+@click.option("--repeats", type=click.IntRange(min=1), default=None,
+              help="Train seeds seed, seed+1, ...; keep the best on validation (default: 3 for the default "
+                   "estimator, 1 for a paper network, which then reports mean +- sd).")
+@click.option("--max-epochs", type=click.IntRange(min=1), default=None,
+              help="Epoch limit of the trainer (the default estimator: its fixed number of epochs, 40).")
+@click.option("--max-time", "max_time", type=float, default=None, help="Paper network: time limit per network, s.")
 @click.option("--init", "init", type=click.Choice(["nguyen-widrow", "glorot"]), default=None,
-              help="Initial weights (default nguyen-widrow, MATLAB initnw).")
-@click.option("--no-scaling", is_flag=True, help="Switch off mapminmax / removeconstantrows.")
+              help="Paper network: initial weights (default nguyen-widrow, MATLAB initnw).")
+@click.option("--no-scaling", is_flag=True, help="Paper network: switch off mapminmax / removeconstantrows.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None,
-              help="Torch device (default: LM auto, fast cpu).")
+              help="Paper network: torch device (default: LM auto, fast cpu).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
-              help="TrainConfig as TOML/JSON (top-level keys plus [lm] / [fast] tables); flags override it.")
+              help="TOML/JSON settings: a TrainConfig for a paper network (top-level keys plus [lm] / [fast]), "
+                   "else a HybridConfig (margnet.nn.hybrid; [bias] / [baro] tables); flags override it.")
 @click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="Model file (.safetensors).")
 @json_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling, device,
           config_path, out, json_path, quiet):
-    """Train a network on the train split of DATASET (early stopping on validation) and write --out.
+    """Train the default estimator, or with --arch/--inputs/--hidden a paper network, and write --out.
 
-    Prints r (X, Y, Z, A) per split, the parameter count and FLOPs; with --json also
-    writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
+    Without --arch, --inputs and --hidden: the default estimator (docs/nn.md): the GRD filter's
+    acceleration with causal bias handling and a per-axis linear causal correction (plus a small
+    CFNN2 only where it passes a validation gate), Z fused with the barometer where the dataset
+    has one, selected by validation position error over --repeats seeds (default 3); per-axis
+    fallback to the bias-handled filter. Prints r and position error per split; --json writes
+    ``{"estimator": "hybrid", "r", "pos_err_m", "parameters", "flops_per_sample", "fallback",
+    "axes", "seeds", "wall_s", ...}``.
+
+    A paper network prints r (X, Y, Z, A) per split, the parameter count and FLOPs; with --json
+    also writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
     "epochs", "stopped"}`` (with --repeats N: "r" is the mean, plus "r_sd", "seeds", "runs").
     """
+    from margnet.core.errors import ConfigError
+
+    if arch is None and spec is None and hidden is None:
+        given = [name for name, v in zip(PAPER_ONLY, (trainer, init, no_scaling or None, device, max_time),
+                                         strict=True) if v is not None]
+        if given:
+            raise ConfigError(f"{given[0]} applies to the paper's networks: add --arch, --inputs or --hidden "
+                              "(without them margnet train fits the default estimator)")
+        _train_default(dataset_path, seed, repeats or 3, max_epochs, config_path, out, json_path, quiet)
+        return
+    _train_network(dataset_path, arch, hidden, spec or "AccGyrMagGRDeIMUf", trainer, seed, repeats or 1, max_epochs,
+                   max_time, init, no_scaling, device, config_path, out, json_path, quiet)
+
+
+def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, json_path, quiet):
+    import dataclasses
+
+    from margnet.core.config import load_config
+    from margnet.core.provenance import write_json_atomic
+    from margnet.nn.hybrid import HybridConfig
+    from margnet.real.default import train_default
+
+    cfg = load_config(HybridConfig, config_path) if config_path else HybridConfig()
+    if max_epochs is not None:
+        cfg = dataclasses.replace(cfg, epochs=max_epochs)
+    seeds = list(range(seed, seed + repeats))
+    with progress(disable=quiet) as bar:
+        tasks = {s: bar.add_task(f"default estimator seed {s}", total=cfg.epochs, info="") for s in seeds}
+
+        def step(rec):
+            bar.update(tasks[rec["seed"]], completed=rec["epoch"], info=f"loss {rec['loss']:.4g}")
+
+        res = train_default(dataset_path, cfg, seeds, callback=step)
+    est = res.model
+    est.save(out)
+    for split in SPLITS:
+        click.echo(f"r {split:<10} {_fmt_r(res.r[split])}")
+    for split in SPLITS:
+        pe = res.pos_err_m[split]
+        click.echo(f"pos_err_m {split:<10} " + "  ".join(f"{h} s {'/'.join(f'{v:.2f}' for v in pe[h])}" for h in pe))
+    for run in res.runs:
+        click.echo(f"seed {run['seed']}: validation score {run['score']:.3f} (per axis "
+                   f"{' '.join(f'{v:.3f}' for v in run['axis_scores'])}), gain {run['gain']:g}, "
+                   f"best epoch {run['best_epoch']}, {run['wall_s']:.1f} s")
+    click.echo("axes " + "  ".join(f"{ax} {v}" for ax, v in est.axes.items()) + f"; z {est.z}; gain {est.gain:g}; "
+               f"fallback {'yes' if est.fallback else 'no'}")
+    click.echo(f"wrote {out}: {est.label} on {est.spec}, seeds {res.seeds} (selected {res.fit.best.seed}), "
+               f"{res.wall_s:.1f} s; flops_per_sample {est.flops}; parameters {est.n_params}")
+    if json_path:
+        write_json_atomic(json_path, res.summary())
+
+
+def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling,
+                   device, config_path, out, json_path, quiet):
     from margnet.core.config import load_config
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import Dataset
@@ -148,14 +217,34 @@ def predict(model_path, dataset_path, split, out, json_path):
 @click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
 @json_option
 def info(model_path, json_path):
-    """Describe a model file: architecture, channel spec, scaling, training, metrics, parameters (last line)."""
+    """Describe a model file: kind, channel spec, training, metrics, fallback, parameters (last line)."""
     from margnet.core.provenance import write_json_atomic
     from margnet.nn import Estimator
 
     est = Estimator.load(model_path)
+    if est.kind == "hybrid":
+        _info_hybrid(model_path, est)
+    else:
+        _info_network(model_path, est)
+    dsi = est.meta.get("dataset") or {}
+    if dsi:
+        click.echo(f"dataset {dsi.get('path')} sha256 {str(dsi.get('sha256'))[:16]}...")
+    rs = (est.meta.get("metrics") or {}).get("r") or {}
+    for split in sorted(rs, key=lambda k: (SPLITS.index(k) if k in SPLITS else len(SPLITS), k)):
+        click.echo(f"r {split:<10} {_fmt_r(rs[split])}")
+    click.echo(f"code {est.meta.get('code_version')}")
+    click.echo(f"flops_per_sample {est.flops}")
+    click.echo(f"fallback {'yes' if est.fallback else 'no'}")
+    click.echo(f"parameters {est.n_params}")
+    if json_path:
+        write_json_atomic(json_path, est.metadata())
+
+
+def _info_network(model_path, est) -> None:
     a = est.arch
     click.echo(f"{model_path}: {a.label} ({a.name}, hidden {list(a.hidden)}, "
                f"{'cascade' if a.cascade else 'feed-forward'}, input delays {list(a.delays)})")
+    click.echo("estimator paper-network")
     cols = est.columns or []
     click.echo(f"inputs {est.spec} ({est.n_in} channels: {' '.join(cols)}); "
                f"kept {est.in_scale.n_kept} -> {est.net.n_in} network inputs")
@@ -165,14 +254,16 @@ def info(model_path, json_path):
     if tr:
         click.echo(f"training {tr.get('trainer')} seed {tr.get('seed')}: {tr.get('epochs')} epochs, "
                    f"stopped: {tr.get('stopped')} (best epoch {tr.get('best_epoch')})")
-    dsi = est.meta.get("dataset") or {}
-    if dsi:
-        click.echo(f"dataset {dsi.get('path')} sha256 {str(dsi.get('sha256'))[:16]}...")
-    rs = (est.meta.get("metrics") or {}).get("r") or {}
-    for split in sorted(rs, key=lambda k: (SPLITS.index(k) if k in SPLITS else len(SPLITS), k)):
-        click.echo(f"r {split:<10} {_fmt_r(rs[split])}")
-    click.echo(f"code {est.meta.get('code_version')}")
-    click.echo(f"flops_per_sample {est.flops}")
-    click.echo(f"parameters {est.n_params}")
-    if json_path:
-        write_json_atomic(json_path, est.metadata())
+
+
+def _info_hybrid(model_path, est) -> None:
+    click.echo(f"{model_path}: {est.label}")
+    click.echo("estimator hybrid")
+    click.echo(f"inputs {est.spec} ({est.n_in} channels: {' '.join(est.columns)}) at {est.rate_hz:g} Hz; "
+               f"outputs X Y Z (m/s2, world ENU)")
+    click.echo("axes " + "  ".join(f"{ax} {v}" for ax, v in est.axes.items()) + f"; z {est.z}; gain {est.gain:g}")
+    click.echo(f"bias {est.bias.mode}/{est.bias.frame}; EMA taus {' '.join(f'{t:g}' for t in est.plan.taus_s)} s")
+    tr = est.meta.get("training") or {}
+    if tr:
+        click.echo(f"training {tr.get('trainer')} seeds {tr.get('seeds')} selected seed {tr.get('seed')}: "
+                   f"{tr.get('epochs')} epochs (best epoch {tr.get('best_epoch')})")

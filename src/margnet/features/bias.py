@@ -17,9 +17,13 @@ nothing otherwise:
   record that never starts still is left unchanged. ``frame="body"`` holds the bias fixed to
   the sensor (rotated by the filter's attitude), as an accelerometer bias is;
   ``frame="world"`` holds it fixed in ENU.
-* **Barometer** (:func:`baro_fuse_z`): a Kalman filter on ``[z, v_z, b_z]`` driven by the
-  vertical acceleration estimate and corrected by barometric altitude, returning the
-  vertical acceleration corrected by the estimated bias ``b_z``.
+* **Barometer** (:func:`baro_fuse_z`, states from :func:`baro_kalman_z`): a Kalman filter on
+  ``[z, v_z, b_z]`` driven by the vertical acceleration estimate and corrected by barometric
+  altitude. ``output="bias"`` returns the vertical acceleration corrected by the estimated bias
+  ``b_z``; ``output="effective"`` returns the filter's *effective* acceleration
+  ``(v_z[k] - v_z[k-1]) * rate`` (whose integral is the baro-fused velocity, innovations
+  included) with its difference to the input low-passed (``lp_tau_s``), which also removes
+  slow non-bias errors (the default estimator's Z).
 
 Everything is causal (sample ``k`` uses samples ``<= k``), so it runs onboard sample by
 sample; the loops are compiled with numba.
@@ -102,24 +106,43 @@ class BaroConfig:
         Process noise of the vertical acceleration input (m/s^2, 1 sigma).
     q_bias : float
         Random-walk density of the acceleration bias ((m/s^2)^2 / s).
+
+    output : {"bias", "effective"}
+        What :func:`baro_fuse_z` returns: the input less the estimated bias, or the filter's
+        effective acceleration (correction low-passed with ``lp_tau_s``).
+    lp_tau_s : float
+        Time constant of the low-pass on the effective acceleration's correction (s; 0: none).
     """
 
     sigma_baro_m: float = 0.06
     sigma_acc_mps2: float = 0.3
     q_bias: float = 1e-5
+    output: Literal["bias", "effective"] = "bias"
+    lp_tau_s: float = 1.0
 
     def __post_init__(self):
         for k in ("sigma_baro_m", "sigma_acc_mps2", "q_bias"):
             v = getattr(self, k)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"baro {k} must be a positive number, got {v!r}")
+        if self.output not in ("bias", "effective"):
+            raise ConfigError(f"baro output must be bias or effective, got {self.output!r}")
+        if not (np.isfinite(self.lp_tau_s) and self.lp_tau_s >= 0):
+            raise ConfigError(f"baro lp_tau_s must be >= 0, got {self.lp_tau_s!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def _lowpass(x: np.ndarray, tau_s: float, rate_hz: float) -> np.ndarray:
-    """Causal first-order low-pass along axis 0, its state started at the first sample."""
+def lowpass(x, tau_s: float, rate_hz: float) -> np.ndarray:
+    """Causal first-order low-pass (exponential moving average) along axis 0.
+
+    ``y[k] = y[k-1] + a (x[k] - y[k-1])`` with ``a = 1 - exp(-1 / (tau_s rate_hz))`` and the state
+    started at the first sample (``y[0] = x[0]``): 3 FLOPs per channel and sample.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[0] == 0:
+        return x.copy()
     a = 1.0 - np.exp(-1.0 / (tau_s * rate_hz))
     zi = (1.0 - a) * x[:1]
     y, _ = lfilter([a], [1.0, -(1.0 - a)], x, axis=0, zi=zi)
@@ -158,10 +181,10 @@ def still_mask(acc_mps2, gyr_rads, rate_hz: float, cfg: BiasConfig | None = None
     gyr = _check("gyr_rads", gyr_rads, (3,), acc.shape[0])
     if acc.shape[0] == 0:
         return np.zeros(0, dtype=bool)
-    g_lp = np.linalg.norm(_lowpass(gyr, cfg.tau_s, rate_hz), axis=1)
-    a_lp = _lowpass(acc, cfg.tau_s, rate_hz)
+    g_lp = np.linalg.norm(lowpass(gyr, cfg.tau_s, rate_hz), axis=1)
+    a_lp = lowpass(acc, cfg.tau_s, rate_hz)
     a_dev = np.abs(np.linalg.norm(a_lp, axis=1) - GRAVITY_MPS2)
-    a_std = np.sqrt(np.sum(_lowpass((acc - a_lp) ** 2, cfg.tau_s, rate_hz), axis=1))
+    a_std = np.sqrt(np.sum(lowpass((acc - a_lp) ** 2, cfg.tau_s, rate_hz), axis=1))
     return (g_lp < cfg.gyr_thr_rads) & (a_dev < cfg.acc_thr_mps2) & (a_std < cfg.std_thr_mps2)
 
 
@@ -259,7 +282,7 @@ def bias_correct(acc_world_mps2, quat_wxyz, acc_mps2, gyr_rads, rate_hz: float,
 @numba.njit(cache=True)
 def _baro_kernel(a_z, baro, dt, r, q_a, q_b):  # pragma: no cover - numba
     n = a_z.shape[0]
-    bias = np.zeros(n)
+    states = np.zeros((n, 3))
     x0, x1, x2 = baro[0], 0.0, 0.0
     p = np.zeros((3, 3))
     p[0, 0] = r
@@ -288,12 +311,40 @@ def _baro_kernel(a_z, baro, dt, r, q_a, q_b):  # pragma: no cover - numba
             ki = (k0, k1, k2)[i]
             for j in range(3):
                 p[i, j] -= ki * row[j]
-        bias[k] = x2
-    return bias
+        states[k, 0] = x0
+        states[k, 1] = x1
+        states[k, 2] = x2
+    return states
+
+
+def _baro_inputs(acc_z_mps2, baro_m, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(acc_z_mps2, dtype=np.float64).ravel()
+    b = np.asarray(baro_m, dtype=np.float64).ravel()
+    if a.shape != b.shape:
+        raise DataError(f"baro fusion: {a.shape[0]} accelerations for {b.shape[0]} altitudes")
+    check_finite("acc_z_mps2", a)
+    check_finite("baro_m", b)
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise DataError(f"baro fusion: rate must be positive, got {rate_hz!r}")
+    return a, b
+
+
+def baro_kalman_z(acc_z_mps2, baro_m, rate_hz: float, cfg: BaroConfig | None = None) -> np.ndarray:
+    """States ``[z, v_z, b_z]`` (N, 3) of the vertical Kalman filter after each sample's update.
+
+    The filter predicts with the previous sample's acceleration (``a_z[k-1] - b_z``, constant over
+    the step), then corrects with the barometer; it starts at ``z = baro[0]``, ``v_z = 0``, ``b_z = 0``.
+    Units m, m/s, m/s^2.
+    """
+    cfg = cfg or BaroConfig()
+    a, b = _baro_inputs(acc_z_mps2, baro_m, rate_hz)
+    if a.size == 0:
+        return np.zeros((0, 3))
+    return _baro_kernel(a, b, 1.0 / rate_hz, cfg.sigma_baro_m**2, cfg.sigma_acc_mps2**2, cfg.q_bias)
 
 
 def baro_fuse_z(acc_z_mps2, baro_m, rate_hz: float, cfg: BaroConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Vertical acceleration corrected by the bias a barometer makes observable.
+    """Vertical acceleration corrected by what a barometer makes observable.
 
     Parameters
     ----------
@@ -304,27 +355,34 @@ def baro_fuse_z(acc_z_mps2, baro_m, rate_hz: float, cfg: BaroConfig | None = Non
     rate_hz : float
         Sample rate (Hz).
     cfg : BaroConfig
+        ``output="bias"``: ``acc_z - b_z``; ``output="effective"``: ``acc_z + LP(a_eff - acc_z)``
+        with the effective acceleration ``a_eff[k] = (v_z[k] - v_z[k-1]) * rate_hz``
+        (``a_eff[0] = acc_z[0]``) and the low-pass :func:`lowpass` of ``cfg.lp_tau_s``
+        (none when 0). The effective acceleration lags the input by one sample (the filter
+        predicts with the previous sample), hence the low-pass on the correction.
 
     Returns
     -------
     corrected : ndarray, shape (N,)
-        ``acc_z_mps2 - b_z`` (m/s^2).
-    bias : ndarray, shape (N,)
-        The filter's causal estimate ``b_z`` at every sample (m/s^2).
+        The corrected vertical acceleration (m/s^2).
+    correction : ndarray, shape (N,)
+        ``acc_z_mps2 - corrected`` (m/s^2): the causal bias estimate ``b_z`` for ``output="bias"``.
     """
     cfg = cfg or BaroConfig()
-    a = np.asarray(acc_z_mps2, dtype=np.float64).ravel()
-    b = np.asarray(baro_m, dtype=np.float64).ravel()
-    if a.shape != b.shape:
-        raise DataError(f"baro fusion: {a.shape[0]} accelerations for {b.shape[0]} altitudes")
-    check_finite("acc_z_mps2", a)
-    check_finite("baro_m", b)
-    if not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise DataError(f"baro fusion: rate must be positive, got {rate_hz!r}")
+    a, _ = _baro_inputs(acc_z_mps2, baro_m, rate_hz)
     if a.size == 0:
         return a.copy(), a.copy()
-    bias = _baro_kernel(a, b, 1.0 / rate_hz, cfg.sigma_baro_m**2, cfg.sigma_acc_mps2**2, cfg.q_bias)
-    return a - bias, bias
+    x = baro_kalman_z(a, baro_m, rate_hz, cfg)
+    if cfg.output == "bias":
+        return a - x[:, 2], x[:, 2]
+    eff = np.empty_like(a)
+    eff[0] = a[0]
+    eff[1:] = np.diff(x[:, 1]) * rate_hz
+    c = eff - a
+    if cfg.lp_tau_s > 0:
+        c = lowpass(c, cfg.lp_tau_s, rate_hz)
+    out = a + c
+    return out, a - out
 
 
 def correct_channels(channels, token: str, rate_hz: float, bias: BiasConfig | None = None,

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from margnet.core.errors import DataError, ModelFileError, check_finite
 from margnet.nn.flops import flops_per_sample
-from margnet.nn.modelfile import arch_to_meta, load_model, save_model
+from margnet.nn.modelfile import arch_to_meta, model_kind, network_from_file, read_model_file, save_model
 from margnet.nn.models import Architecture, Network, delay_embed, layer_sources
 from margnet.nn.scaling import MinMax
+
+if TYPE_CHECKING:
+    from margnet.nn.hybrid import HybridEstimator
 
 
 class Estimator:
@@ -24,6 +28,8 @@ class Estimator:
     columns : column names of the raw inputs, in order
     meta : extra JSON-ready metadata (``training``, ``dataset``, ``metrics``, ...)
     """
+
+    kind = "network"  # the default estimator's class (margnet.nn.hybrid) says "hybrid"
 
     def __init__(self, net: Network, in_scale: MinMax, out_scale: MinMax, spec: str | None = None,
                  columns: list[str] | None = None, meta: dict | None = None):
@@ -78,9 +84,22 @@ class Estimator:
         return save_model(path, self.net, self.metadata())
 
     @classmethod
-    def load(cls, path: str | Path) -> Estimator:
-        """Read a model file written by :meth:`save`; raises ModelFileError on any mismatch."""
-        net, s_in, s_out, meta = load_model(path)
+    def load(cls, path: str | Path) -> Estimator | HybridEstimator:
+        """Read a model file; raises ModelFileError on any mismatch.
+
+        A network's file (written by :meth:`save`) gives an instance of ``cls``; the default
+        estimator's file (``meta["estimator"]["kind"] == "hybrid"``) gives a
+        :class:`~margnet.nn.hybrid.HybridEstimator`, so every command that loads models takes both.
+        """
+        tensors, meta = read_model_file(path)
+        kind = model_kind(meta)
+        if kind == "hybrid":
+            from margnet.nn.hybrid import HybridEstimator  # lazy: the hybrid pulls numba (bias handler, KF)
+
+            return HybridEstimator.from_file(tensors, meta, path)
+        if kind != "network":
+            raise ModelFileError(f"unknown estimator kind {kind!r} (this margnet reads networks and 'hybrid')", path)
+        net, s_in, s_out, meta = network_from_file(tensors, meta, path)
         known = {"arch", "n_in", "n_out", "outputs", "output_unit", "spec", "columns", "scaling", "parameters",
                  "flops_per_sample", "format", "tensors"}
         est = cls(net, s_in, s_out, meta.get("spec"), meta.get("columns"),
@@ -88,6 +107,11 @@ class Estimator:
         est.meta.setdefault("code_version", meta.get("code_version"))
         est.path = Path(path)
         return est
+
+    @property
+    def fallback(self) -> bool:
+        """Whether the model is a plain filter's output (never, for a network)."""
+        return False
 
     def check_columns(self, columns, source: str | Path | None = None) -> None:
         """Raise ModelFileError when ``columns`` (a dataset's) differ from the model's."""

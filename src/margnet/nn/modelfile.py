@@ -29,6 +29,10 @@ is evaluated as::
 ``training`` (trainer, config, seed, epochs, stop reason), ``dataset`` (path, sha256),
 ``metrics`` (r per split) and ``code_version``. There is no pickle anywhere; loading
 checks the metadata against the tensors and rejects any mismatch with one line.
+
+The default estimator (:mod:`margnet.nn.hybrid`) writes the same container (same ``format``)
+with its own tensors and an ``estimator`` entry (``kind = "hybrid"``) in the metadata;
+:func:`read_model_file` reads either kind, :func:`model_kind` tells them apart.
 """
 
 from __future__ import annotations
@@ -47,31 +51,38 @@ FORMAT = "margnet-model/1"
 META_KEY = "margnet"
 
 
-def save_model(path: str | Path, net: Network, meta: dict) -> Path:
-    """Write ``net`` and ``meta`` (JSON-ready, ``format`` is added) to ``path`` atomically.
+def write_model_file(path: str | Path, tensors: dict[str, np.ndarray], meta: dict) -> Path:
+    """Write float64 ``tensors`` and ``meta`` (JSON-ready; ``format`` and ``tensors`` shapes are added) atomically.
 
-    The same weights and metadata give the same bytes (sorted JSON, no timestamps).
+    The same tensors and metadata give the same bytes (sorted JSON, no timestamps).
     """
     from safetensors.numpy import save_file
 
     meta = dict(meta)
     meta["format"] = FORMAT
-    meta["tensors"] = {k: list(s) for k, s in net.shapes.items()}
-    tensors = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in net.params.items()}
+    meta["tensors"] = {k: list(np.shape(v)) for k, v in tensors.items()}
+    arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in tensors.items()}
     text = json.dumps(meta, sort_keys=True, separators=(",", ":"), allow_nan=False)
     with atomic_path(path) as tmp:
-        save_file(tensors, str(tmp), metadata={META_KEY: text})
+        save_file(arrays, str(tmp), metadata={META_KEY: text})
     return Path(path)
 
 
-def load_model(path: str | Path) -> tuple[Network, MinMax, MinMax, dict]:
-    """Read and validate a model file; returns ``(net, input scaling, output scaling, meta)``.
+def save_model(path: str | Path, net: Network, meta: dict) -> Path:
+    """Write ``net`` and ``meta`` (JSON-ready, ``format`` is added) to ``path`` atomically.
+
+    The same weights and metadata give the same bytes (sorted JSON, no timestamps).
+    """
+    return write_model_file(path, net.params, meta)
+
+
+def read_model_file(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Tensors and ``"margnet"`` metadata of a model file, format checked (any kind of model).
 
     Raises
     ------
     ModelFileError
-        Missing file, not safetensors, missing / invalid metadata, or tensors whose names,
-        shapes, dtypes or values disagree with the metadata.
+        Missing file, not safetensors, missing / invalid metadata or format.
     """
     from safetensors import safe_open
 
@@ -93,6 +104,31 @@ def load_model(path: str | Path) -> tuple[Network, MinMax, MinMax, dict]:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ModelFileError(f"unsupported model format {got!r} (expected {FORMAT!r})", p)
+    return tensors, meta
+
+
+def model_kind(meta: dict) -> str:
+    """``"hybrid"`` for the default estimator's files, ``"network"`` for the paper's networks."""
+    e = meta.get("estimator")
+    return str(e.get("kind")) if isinstance(e, dict) else "network"
+
+
+def load_model(path: str | Path) -> tuple[Network, MinMax, MinMax, dict]:
+    """Read and validate a network's model file; returns ``(net, input scaling, output scaling, meta)``.
+
+    Raises
+    ------
+    ModelFileError
+        Missing file, not safetensors, missing / invalid metadata, or tensors whose names,
+        shapes, dtypes or values disagree with the metadata.
+    """
+    tensors, meta = read_model_file(path)
+    return network_from_file(tensors, meta, path)
+
+
+def network_from_file(tensors: dict[str, np.ndarray], meta: dict, path=None) -> tuple[Network, MinMax, MinMax, dict]:
+    """:func:`load_model` on tensors and metadata already read by :func:`read_model_file`."""
+    p = None if path is None else Path(path)
     try:
         arch = _arch_from_meta(meta["arch"])
         n_in, n_out = int(meta["n_in"]), int(meta["n_out"])

@@ -3,10 +3,11 @@
 Steps:
 
 1. **Read** the log with :func:`margnet.io.logs.read_log` (Betaflight, BROAD, generic CSV/HDF5;
-   without a mapping an HDF5 with ``ts`` s, ``acc`` m/s^2, ``gyr`` rad/s, optional ``mag`` uT).
-   The readers reject wrong units, non-monotonic time, gaps and NaN in one line naming the
-   file and column; the magnetometer is required only when the model's channels need it
-   (``Mag`` or a filter channel), so IMU-only logs work with IMU-only models.
+   without a mapping an HDF5 with ``ts`` s, ``acc`` m/s^2, ``gyr`` rad/s, optional ``mag`` uT,
+   optional ``baro`` m). The readers reject wrong units, non-monotonic time, gaps and NaN in one
+   line naming the file and column; the magnetometer is required only when the model's channels
+   need it (``Mag`` or a filter channel), so IMU-only logs work with IMU-only models, and the
+   barometer only when they read ``Baro`` (the default estimator trained on a dataset with one).
 2. **Channels** exactly as the model's dataset made them (:mod:`margnet.real.inputs`): the log is put
    on a uniform grid at its median rate (:func:`margnet.trajectories.rough.uniform`, only when it jitters),
    then :func:`margnet.dataset.record_channels` changes the rate to the NN rate (integer
@@ -14,7 +15,8 @@ Steps:
    gets the simulated database's exact path -- else polyphase resampling), runs the filters at
    the NN rate and computes IMUf. A median rate whose ratio to the NN rate is no small fraction
    (e.g. 99.87 Hz) is first interpolated to the nearest whole Hz.
-3. **Acceleration** = the model's output (m/s^2, world ENU, gravity excluded).
+3. **Acceleration** = the model's output (m/s^2, world ENU, gravity excluded): a paper network's,
+   or the default estimator's (:mod:`margnet.nn.hybrid`; its causal filters run over the whole log).
 4. **Velocity, position** by trapezoidal double integration
    (:func:`margnet.metrics.integration.double_integrate`) over windows:
 
@@ -223,8 +225,9 @@ def _prepare(rec: MargRecord, cfg_rate: float | None, path) -> tuple[MargRecord,
         def lin(a):
             return None if a is None else np.column_stack([np.interp(tu, m.t_s, c) for c in np.asarray(a).T])
 
+        baro = None if m.baro_m is None else np.interp(tu, m.t_s, np.asarray(m.baro_m, dtype=np.float64))
         m = MargRecord(t_s=tu, acc_mps2=lin(m.acc_mps2), gyr_rads=lin(m.gyr_rads), mag_uT=lin(m.mag_uT), rate_hz=new,
-                       baro_m=None, source=m.source)
+                       baro_m=baro, source=m.source)
         info["interpolated_to_hz"] = new
     info["rate_hz"] = float(m.rate_hz)
     return m, info
@@ -240,7 +243,7 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
 
     Parameters
     ----------
-    model : Estimator (or a subclass) with a channel spec
+    model : a loaded model with a channel spec (a network ``Estimator`` or the default ``HybridEstimator``)
     rec : MargRecord, SI units, body FLU (e.g. from :func:`margnet.io.logs.read_log`)
     cfg : EstimateConfig
     states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)``, optional
@@ -258,6 +261,9 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
     toks = model_tokens(est)
     if rec.mag_uT is None and _needs_mag(toks):
         raise DataError(f"missing channel 'mag': the model's channels {est.spec} need a magnetometer, "
+                        f"the record has none", where)
+    if rec.baro_m is None and "Baro" in toks:
+        raise DataError(f"missing channel 'baro': the model's channels {est.spec} need a barometer, "
                         f"the record has none", where)
     dcfg, dinfo = model_dataset_config(est)
     rate = dcfg.rate_hz if dcfg.rate_hz is not None else None
@@ -311,7 +317,7 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
     Parameters
     ----------
     log : log file (any reader of :mod:`margnet.io.logs`)
-    model : Estimator or model file
+    model : a loaded model (either kind) or a model file
     mapping : generic mapping (path or LogMapping), optional
     states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)``, optional
     index : 1-based log index in multi-log files
@@ -321,8 +327,9 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
     from margnet.real.inputs import model_tokens
 
     t0 = time.perf_counter()
-    est = model if isinstance(model, Estimator) else Estimator.load(model)
-    need = ("acc", "gyr", "mag") if _needs_mag(model_tokens(est)) else ("acc", "gyr")
+    est = Estimator.load(model) if isinstance(model, (str, Path)) else model
+    toks = model_tokens(est)
+    need = ("acc", "gyr") + (("mag",) if _needs_mag(toks) else ()) + (("baro",) if "Baro" in toks else ())
     rec = read_log(log, mapping, index=index, required=need)
     return estimate_record(est, rec, cfg, states, log=log, index=index, t0=t0).to_dict()
 

@@ -1,0 +1,351 @@
+"""Training of the default estimator (:class:`~margnet.nn.hybrid.HybridEstimator`), selected by position error.
+
+:func:`fit_hybrid` takes the train and validation :class:`~margnet.core.records.ChannelTable` and a
+**validation score** callable, injected by the caller (the network layer does not integrate
+trajectories; :func:`margnet.real.default.train_default` builds it from
+:mod:`margnet.metrics`): ``score(pred) -> (H, 3)`` median position errors (m) per horizon and
+axis of a prediction on the validation rows. Everything is relative to the bias-handled base
+filter: per axis ``s_j = mean_h err_j(h) / err_base_j(h)`` (1.0 = no gain).
+
+Steps (seeded, deterministic: same inputs and seeds -> same model bytes):
+
+1. causal features per scenario (:func:`margnet.nn.hybrid.derive`), CFNN inputs standardised
+   on the training split;
+2. the linear path's closed-form start: per axis, ridge regression of ``target - a0`` on the
+   EMA bank (no intercept);
+3. Z: where the dataset has ``Baro``, the barometric Z is used when it beats both the
+   bias-handled base and the ridge's Z on validation; otherwise Z is learned like X and Y;
+4. per seed: Adam (cosine learning rate, a fixed number of epochs) on chunks of ``chunk_s``,
+   loss ``MSE + lam * sum_w MSE(box_w mean of the error)``, linear path and CFNN2 jointly (the
+   CFNN's output layer starts at zero, so training starts at the ridge solution); snapshots
+   at the start (the ridge solution) and every ``eval_every`` epochs;
+5. every snapshot with every output gain of the CFNN part in ``gains`` is scored on validation
+   (mean over the learned axes); the best candidate with gain 0 (the linear path) is kept unless
+   the best with a gain > 0 beats it by ``gate`` (5 %) (:func:`select_candidate`): this picks the
+   early-stopping epoch and the gain; per-axis fallback: an axis whose score is not below 1
+   outputs the bias-handled base;
+6. among seeds: the lowest mean per-axis score (fallback axes count 1.0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from margnet.core.config import to_dict
+from margnet.core.errors import ConfigError, DataError, check_finite
+from margnet.core.records import ChannelTable
+from margnet.features import channels as ch
+from margnet.nn.hybrid import (
+    AXES,
+    Derived,
+    HybridConfig,
+    HybridEstimator,
+    combine,
+    derive,
+    plan_for,
+    segments,
+    split_columns,
+)
+
+#: ``score(pred (N_val, 3)) -> (H, 3)`` median position errors (m) per horizon and axis.
+ScoreFn = Callable[[np.ndarray], np.ndarray]
+ALL = {ax: "corrected" for ax in AXES}
+
+
+@dataclass
+class SeedRun:
+    """One seed's selected model and how it was chosen (validation scores relative to the base)."""
+
+    seed: int
+    model: HybridEstimator
+    score: float
+    axis_scores: list[float]
+    gain: float
+    best_epoch: int
+    scores: list[list]  # [epoch, gain, per-axis scores] of every candidate
+    wall_s: float
+
+    def summary(self) -> dict:
+        return {"seed": self.seed, "score": self.score, "axis_scores": self.axis_scores, "gain": self.gain,
+                "axes": dict(self.model.axes), "best_epoch": self.best_epoch,
+                "candidates": self.scores,
+                "wall_s": self.wall_s}
+
+
+@dataclass
+class HybridFit:
+    """All seeds' runs; ``model`` is the best's (lowest validation score, earlier seed on ties)."""
+
+    runs: list[SeedRun]
+    best: SeedRun
+    selection: dict
+    wall_s: float
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def model(self) -> HybridEstimator:
+        return self.best.model
+
+    @property
+    def seeds(self) -> list[int]:
+        return [r.seed for r in self.runs]
+
+
+def ridge_weights(bank: np.ndarray, resid: np.ndarray, ridge: float) -> np.ndarray:
+    """Per-axis ridge regression (no intercept): ``W[j] = (Z'Z + ridge N I)^-1 Z' resid_j``, ``Z = bank[:, j]``."""
+    n, _, k = bank.shape
+    W = np.zeros((3, k))
+    for j in range(3):
+        Z = bank[:, j, :]
+        W[j] = np.linalg.solve(Z.T @ Z + ridge * n * np.eye(k), Z.T @ resid[:, j])
+    return W
+
+
+def select_candidate(scores: dict[tuple[int, float], float], gate: float) -> tuple[int, float]:
+    """``(epoch, gain)`` of the selected snapshot, from validation scores keyed by ``(epoch, gain)`` (lower is better).
+
+    The best gain-0 candidate (the linear path alone) is kept unless the best candidate with a
+    gain > 0 beats it by the fraction ``gate``; ties go to the earlier epoch and the smaller gain.
+    ``scores`` must hold at least one gain-0 candidate.
+    """
+    keys = sorted(scores)
+    zero = [k for k in keys if k[1] == 0]
+    if not zero:
+        raise ConfigError("candidate scores hold no gain-0 entry")
+    best0 = min(zero, key=lambda k: scores[k])
+    more = [k for k in keys if k[1] > 0]
+    if more:
+        best = min(more, key=lambda k: scores[k])
+        if scores[best] <= (1.0 - gate) * scores[best0]:
+            return int(best[0]), float(best[1])
+    return int(best0[0]), 0.0
+
+
+def _check_table(t, name: str) -> ChannelTable:
+    if not isinstance(t, ChannelTable) or not t.spec or not t.rate_hz:
+        raise DataError(f"{name}: the default estimator needs a ChannelTable with its spec and rate "
+                        "(Dataset.table(spec, split))")
+    if ch.skipped(t.spec):
+        raise DataError(f"{name}: spec {t.spec!r} skips columns; the default estimator reads whole channels")
+    check_finite(f"{name} inputs", t.X)
+    check_finite(f"{name} targets", t.Y)
+    return t
+
+
+def _features(t: ChannelTable, plan, cfg: HybridConfig, cfnn: bool) -> list[Derived]:
+    return [derive(split_columns(t.X[sl], t.spec), plan, float(t.rate_hz), cfg.bias, cfg.baro, cfnn)
+            for sl in segments(t.seg, t.n)]
+
+
+def _chunks(lengths: Sequence[int], rate: float, cfg: HybridConfig) -> list[np.ndarray]:
+    """Sample indices (into the stacked training arrays) of every training chunk."""
+    L, short = round(cfg.chunk_s * rate), round(cfg.min_chunk_s * rate)
+    out, off = [], 0
+    for n in lengths:
+        for st in range(0, max(1, n - L // 2), L):
+            stop = min(n, st + L)
+            if stop - st >= short:
+                out.append(np.arange(off + st, off + stop))
+        off += n
+    if not out:
+        raise DataError(f"training split: no scenario of at least min_chunk_s = {cfg.min_chunk_s:g} s")
+    return out
+
+
+def fit_hybrid(train: ChannelTable, validation: ChannelTable, score: ScoreFn, cfg: HybridConfig | None = None,
+               seeds: Sequence[int] = (0, 1, 2), callback: Callable[[dict], None] | None = None) -> HybridFit:
+    """Train and select the default estimator (module docstring).
+
+    Parameters
+    ----------
+    train, validation : ChannelTable (``Dataset.table(spec, split)``) holding at least ``Acc``,
+        ``Gyr``, the base filter's ``q`` and ``a`` (and ``IMUf`` with a CFNN); ``EKFq``, ``EKFa``,
+        ``VQFa``, ``Baro`` are used where present
+    score : validation score callable (see :data:`ScoreFn`), on ``validation``'s rows
+    cfg : :class:`~margnet.nn.hybrid.HybridConfig`
+    seeds : seeds of the CFNN's initial weights and the chunk order (at least one)
+    callback : called with ``{"seed", "epoch", "loss"}`` after every epoch (progress)
+
+    Returns
+    -------
+    HybridFit
+    """
+    cfg = cfg or HybridConfig()
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds must be distinct and at least one, got {seeds}")
+    t0 = time.perf_counter()
+    train, validation = _check_table(train, "training split"), _check_table(validation, "validation split")
+    if validation.columns != train.columns:
+        raise DataError(f"validation table has columns of {validation.spec!r}, the training table {train.spec!r}")
+    rate = float(train.rate_hz)
+    plan = plan_for(ch.parse(train.spec), cfg)
+    use_nn = cfg.hidden > 0
+    f_tr, f_va = _features(train, plan, cfg, use_nn), _features(validation, plan, cfg, use_nn)
+    A0, B = np.concatenate([d.a0 for d in f_tr]), np.concatenate([d.bank for d in f_tr])
+    W0 = ridge_weights(B, train.Y - A0, cfg.ridge)
+    mu = sd = None
+    if use_nn:
+        U = np.concatenate([d.nn for d in f_tr])
+        mu, sd = U.mean(axis=0), U.std(axis=0)
+        sd = np.where(sd > 1e-9, sd, 1.0)
+
+    def predict(W, cfnn, gain, axes, zb) -> np.ndarray:
+        return np.concatenate([combine(d, W, cfnn, gain, axes, zb) for d in f_va])
+
+    def errors(pred) -> np.ndarray:
+        e = np.asarray(score(pred), dtype=np.float64)
+        if e.ndim != 2 or e.shape[1] != 3 or not np.all(np.isfinite(e)):
+            raise DataError(f"validation score must give finite (horizons, 3) errors, got shape {e.shape}")
+        return e
+
+    base_err = np.maximum(errors(np.concatenate([d.a0 for d in f_va])), 1e-12)
+
+    def rel(pred) -> np.ndarray:
+        return (errors(pred) / base_err).mean(axis=0)
+
+    s_ridge = rel(predict(W0, None, 0.0, ALL, False))
+    z_info: dict = {"ridge": float(s_ridge[2])}
+    z_baro = False
+    if plan.baro:
+        s_zb = float(rel(predict(W0, None, 0.0, ALL, True))[2])
+        z_info["baro"] = s_zb
+        z_baro = s_zb < min(1.0, float(s_ridge[2]))
+    z_info["chosen"] = f"{plan.z_filter}+baro" if z_baro else "learned"
+    if not z_baro:
+        plan = dataclasses.replace(plan, baro=False)
+    learned = [0, 1] if z_baro else [0, 1, 2]
+    ctx = {"A0": A0, "B": B, "Y": train.Y, "U": None if not use_nn else (U - mu) / sd, "W0": W0,
+           "chunks": _chunks([len(d.a0) for d in f_tr], rate, cfg), "rate": rate}
+
+    runs = []
+    for seed in seeds:
+        ts = time.perf_counter()
+        snaps = _train_seed(ctx, cfg, seed, callback)
+        gains = tuple(float(g) for g in cfg.gains) if use_nn else (0.0,)
+        snap, per = {}, {}
+        for ep, W, nn in snaps:
+            if nn is not None:
+                nn = dict(nn, nn_mu=mu, nn_sd=sd)
+            snap[ep] = (W, nn)
+            for g in gains if ep > 0 else (0.0,):  # at the start the CFNN's output is zero
+                per[(ep, g)] = rel(predict(W, nn, g, ALL, z_baro))
+        best_ep, gain = select_candidate({k: float(np.mean(v[learned])) for k, v in per.items()}, cfg.gate)
+        W, nn = snap[best_ep]
+        s = per[(best_ep, gain)]
+        axes, axis_scores = {}, []
+        for j, ax in enumerate(AXES):
+            if j == 2 and z_baro:
+                axes[ax], sc = "corrected", z_info["baro"]
+            else:
+                axes[ax] = "corrected" if s[j] < 1.0 else "fallback"
+                sc = float(s[j]) if axes[ax] == "corrected" else 1.0
+            axis_scores.append(float(sc))
+        spec = "".join(plan.tokens(gain > 0))
+        training = {"trainer": "adam", "config": to_dict(cfg), "seed": seed, "seeds": seeds, "epochs": cfg.epochs,
+                    "best_epoch": int(best_ep), "samples": {"train": train.n, "validation": validation.n},
+                    "chunks": len(ctx["chunks"])}
+        meta = {"training": training}
+        if train.source is not None:
+            meta["dataset"] = train.source.to_meta()
+        model = HybridEstimator(spec, rate, plan, W, nn if gain > 0 else None, gain, axes, cfg.bias, cfg.baro, meta)
+        runs.append(SeedRun(seed=seed, model=model, score=float(np.mean(axis_scores)), axis_scores=axis_scores,
+                            gain=gain, best_epoch=int(best_ep),
+                            scores=[[int(e), float(g), [float(v) for v in sv]] for (e, g), sv in per.items()],
+                            wall_s=time.perf_counter() - ts))
+    best = min(runs, key=lambda r: r.score)  # min keeps the first of equal scores: the earlier seed
+    selection = {"score": "per axis: mean over the horizons of the median position error relative to the "
+                          "bias-handled base filter (1.0 = no gain)",
+                 "base_errors_m": base_err.tolist(), "ridge": [float(v) for v in s_ridge], "z": z_info,
+                 "selected_seed": best.seed,
+                 "seeds": {str(r.seed): {k: v for k, v in r.summary().items() if k != "wall_s"} for r in runs}}
+    for r in runs:
+        r.model.meta["selection"] = selection
+    return HybridFit(runs=runs, best=best, selection=selection, wall_s=time.perf_counter() - t0)
+
+
+def _train_seed(ctx: dict, cfg: HybridConfig, seed: int, callback) -> list[tuple[int, np.ndarray, dict | None]]:
+    """Adam on the linear path (+ CFNN2); snapshots ``(epoch, W, cfnn tensors)`` at the checkpoints."""
+    import torch  # lazy: keeps `import margnet.nn` torch-free
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        torch.manual_seed(int(seed))
+        rng = np.random.default_rng(int(seed))
+        f32 = torch.float32
+        A0, B, Y = (torch.tensor(ctx[k], dtype=f32) for k in ("A0", "B", "Y"))
+        W = torch.nn.Parameter(torch.tensor(ctx["W0"], dtype=f32))
+        params = [W]
+        h = cfg.hidden
+        if h:
+            U = torch.tensor(ctx["U"], dtype=f32)
+            d = U.shape[1]
+            l1, l2, lo = torch.nn.Linear(d, h), torch.nn.Linear(d + h, h), torch.nn.Linear(d + 2 * h, 3)
+            torch.nn.init.zeros_(lo.weight)
+            torch.nn.init.zeros_(lo.bias)
+            params += [*l1.parameters(), *l2.parameters(), *lo.parameters()]
+
+        def forward(idx):
+            out = A0[idx] + (B[idx] * W).sum(-1)
+            if h:
+                u = U[idx]
+                h1 = torch.sigmoid(l1(u))
+                h2 = torch.sigmoid(l2(torch.cat([u, h1], 1)))
+                out = out + lo(torch.cat([u, h1, h2], 1))
+            return out
+
+        def snapshot(ep):
+            Wn = W.detach().double().numpy().copy()
+            if not h:
+                return ep, Wn, None
+            w2, wo = l2.weight.detach().double().numpy(), lo.weight.detach().double().numpy()
+            nn = {"IW1": l1.weight.detach().double().numpy().copy(), "b1": l1.bias.detach().double().numpy().copy(),
+                  "IW2": w2[:, :d].copy(), "LW2_1": w2[:, d:].copy(), "b2": l2.bias.detach().double().numpy().copy(),
+                  "IW3": wo[:, :d].copy(), "LW3_1": wo[:, d:d + h].copy(), "LW3_2": wo[:, d + h:].copy(),
+                  "b3": lo.bias.detach().double().numpy().copy()}
+            return ep, Wn, nn
+
+        chunks = ctx["chunks"]
+        boxes = [round(b * ctx["rate"]) for b in cfg.box_s]
+        opt = torch.optim.Adam(params, lr=cfg.lr)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.epochs)
+        snaps = [snapshot(0)]
+        nb = max(1, len(chunks) // cfg.batch_chunks)
+        for ep in range(cfg.epochs):
+            total = 0.0
+            for b in np.array_split(rng.permutation(len(chunks)), nb):
+                idx = torch.from_numpy(np.concatenate([chunks[i] for i in b]))
+                e = forward(idx) - Y[idx]
+                loss, off = 0.0, 0
+                for i in b:
+                    n = len(chunks[i])
+                    ej = e[off:off + n]
+                    off += n
+                    li = (ej ** 2).mean()
+                    c = torch.cat([torch.zeros(1, 3, dtype=f32), ej.cumsum(0)])
+                    for w in boxes:
+                        if w <= n:
+                            li = li + cfg.lam * (((c[w:] - c[:-w]) / w) ** 2).mean()
+                    loss = loss + li
+                loss = loss / len(b)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                total += float(loss.detach())
+            sched.step()
+            if callback is not None:
+                callback({"seed": seed, "epoch": ep + 1, "loss": total / nb})
+            if (ep + 1) % cfg.eval_every == 0 or ep + 1 == cfg.epochs:
+                snaps.append(snapshot(ep + 1))
+        return snaps
+    finally:
+        torch.set_num_threads(threads)
+
+
+__all__ = ["HybridFit", "ScoreFn", "SeedRun", "fit_hybrid", "ridge_weights", "select_candidate"]
