@@ -99,9 +99,14 @@ FILE_COMMANDS = {
     "filters run": ["filters", "run", "--log", "missing.csv", "--out", "OUT"],
     "filters tune": ["filters", "tune", "--db", "missing.h5", "--out", "OUT"],
     "validate broad-dataset": ["validate", "broad-dataset", "--data", "missing", "--out", "OUT"],
+    "train": ["train", "missing.h5", "--out", "OUT", "--quiet"],
+    "predict --out": ["predict", "missing.safetensors", "missing.h5", "--out", "OUT"],
+    "evaluate --json": ["evaluate", "missing.h5", "missing.safetensors", "--json", "OUT"],
+    "export --onnx": ["export", "missing.safetensors", "--onnx", "OUT"],
 }
 DIR_COMMANDS = {
     "estimate": ["estimate", "missing.csv", "--model", "missing.safetensors", "--out", "OUT"],
+    "export --c": ["export", "missing.safetensors", "--c", "OUT"],
     "filters broad": ["filters", "broad", "--data", "missing", "--out", "OUT"],
     "rough fig7": ["rough", "fig7", "--data", "missing", "--out", "OUT"],
     "experiment": ["experiment", "baselines", "missing.h5", "--out", "OUT"],
@@ -169,7 +174,9 @@ def test_read_only_mount(tmp_path, tiny):
     for argv, out in ((["simulate", "--config", str(tiny), "--quiet", "--out", f"{mnt}/db.h5"], f"{mnt}/db.h5"),
                       (["simulate", "--config", str(tiny), "--quiet", "--out", f"{mnt}/new/db.h5"], f"{mnt}/new/db.h5"),
                       (["estimate", "missing.csv", "--model", "m.safetensors", "--out", f"{mnt}/est"], f"{mnt}/est"),
-                      (["dataset", "build", "missing.h5", "--out", f"{mnt}/ds.h5"], f"{mnt}/ds.h5")):
+                      (["dataset", "build", "missing.h5", "--out", f"{mnt}/ds.h5"], f"{mnt}/ds.h5"),
+                      (["train", "missing.h5", "--out", f"{mnt}/m.safetensors"], f"{mnt}/m.safetensors"),
+                      (["export", "m.safetensors", "--c", f"{mnt}/c"], f"{mnt}/c")):
         r = _in_mount(mnt, "ro", argv)
         err = r.stderr.strip()
         assert r.returncode == 2 and err == f"error: {out}: cannot create files in {mnt} (read-only file system)", err
@@ -245,6 +252,45 @@ def test_kept_beside_the_target_when_it_cannot_be_renamed(tmp_path):
         release_outputs()
     assert (tmp_path / f"m.kept-{os.getpid()}.safetensors").read_bytes() == b"weights"
     assert _leftovers(tmp_path) == []
+
+
+def _tiny_dataset(tmp_path: Path) -> Path:
+    db, ds = tmp_path / "db.h5", tmp_path / "ds.h5"
+    cfg = tmp_path / "six.toml"
+    cfg.write_text(TINY.replace("total_duration_s = 8.0", "total_duration_s = 24.0").replace(
+        "min_scenarios = 2", "min_scenarios = 6"))
+    assert main(["simulate", "--config", str(cfg), "--quiet", "--workers", "1", "--out", str(db)]) == 0
+    assert main(["dataset", "build", str(db), "--rate", "100", "--out", str(ds), "--quiet"]) == 0
+    return ds
+
+
+def test_train_keeps_a_finished_model_it_cannot_write(tmp_path, monkeypatch, capsys):
+    import margnet.nn
+
+    ds = _tiny_dataset(tmp_path)
+    cwd, models = tmp_path / "cwd", tmp_path / "models"
+    cwd.mkdir()
+    models.mkdir()
+    monkeypatch.chdir(cwd)
+    real = margnet.nn.train_repeats
+
+    def train_then_lose_the_folder(*a, **k):
+        runs = real(*a, **k)
+        shutil.rmtree(models)  # after the check at parse time: the folder is gone, a file in its place
+        models.write_text("in the way")
+        return runs
+
+    monkeypatch.setattr(margnet.nn, "train_repeats", train_then_lose_the_folder)
+    capsys.readouterr()
+    target = models / "m.safetensors"
+    rc = main(["train", str(ds), "--arch", "cfnn1", "--hidden", "3", "--inputs", "AccGyr", "--max-epochs", "2",
+               "--quiet", "--out", str(target)])
+    err = capsys.readouterr().err.strip().splitlines()
+    kept = cwd / "m.safetensors"
+    assert rc == 2 and err[-1] == (f"error: {target}: cannot write ({models} is a file, not a directory); "
+                                   f"the finished file was kept at {kept}"), err
+    assert "Traceback" not in "\n".join(err) and _leftovers(cwd) == []
+    assert main(["info", str(kept)]) == 0  # a complete model file
 
 
 @needs_mounts
@@ -381,12 +427,7 @@ def test_stale_temps_without_a_lock_are_judged_by_their_pid(tmp_path):
 
 
 def test_sigterm_during_a_dask_sweep_shuts_the_cluster_down(tmp_path):
-    db, ds = tmp_path / "db.h5", tmp_path / "ds.h5"
-    cfg = tmp_path / "six.toml"
-    cfg.write_text(TINY.replace("total_duration_s = 8.0", "total_duration_s = 24.0").replace(
-        "min_scenarios = 2", "min_scenarios = 6"))
-    assert main(["simulate", "--config", str(cfg), "--quiet", "--workers", "1", "--out", str(db)]) == 0
-    assert main(["dataset", "build", str(db), "--rate", "100", "--out", str(ds), "--quiet"]) == 0
+    ds = _tiny_dataset(tmp_path)
     out = tmp_path / "exp"
     proc = subprocess.Popen(MARGNET + ["experiment", "table4", str(ds), "--out", str(out), "--workers", "2",
                                        "--dashboard", ""], stderr=subprocess.PIPE, text=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from margnet.cli.common import console, json_option, progress
+from margnet.cli.common import OutputDir, OutputFile, console, json_option, progress
 
 
 def _say(key: str, value) -> None:
@@ -16,9 +16,9 @@ def _say(key: str, value) -> None:
 
 @click.command("export")
 @click.argument("model", type=click.Path(dir_okay=False))
-@click.option("--c", "c_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--c", "c_dir", type=OutputDir(), default=None,
               help="Write margnet_model.h/.c (and the chain files) into DIR.")
-@click.option("--onnx", "onnx_path", type=click.Path(dir_okay=False), default=None, help="Write an ONNX graph to PATH.")
+@click.option("--onnx", "onnx_path", type=OutputFile(), default=None, help="Write an ONNX graph to PATH.")
 @click.option("--onnx-dtype", type=click.Choice(["float32", "float64"]), default="float32", show_default=True,
               help="Element type of the ONNX graph.")
 @click.option("--chain/--no-chain", default=True, show_default=True,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from margnet.cli.common import console, json_option, progress
+from margnet.cli.common import OutputFile, console, json_option, progress
 
 SPLITS = ("train", "validation", "test")
 
@@ -41,7 +41,7 @@ PAPER_ONLY = ("--trainer", "--init", "--no-scaling", "--device", "--max-time")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="TOML/JSON settings: a TrainConfig for a paper network (top-level keys plus [lm] / [fast]), "
                    "else a HybridConfig (margnet.nn.hybrid; [bias] / [baro] tables); flags override it.")
-@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="Model file (.safetensors).")
+@click.option("--out", "out", type=OutputFile(keep=True), required=True, help="Model file (.safetensors).")
 @json_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling, device,
@@ -169,7 +169,7 @@ def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max
 @click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
 @click.argument("dataset_path", metavar="DATASET", type=click.Path(dir_okay=False))
 @click.option("--split", type=click.Choice([*SPLITS, "all"]), default="test", show_default=True)
-@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out", type=OutputFile(), default=None,
               help="Also write predictions, targets and scenario ids (HDF5).")
 @json_option
 def predict(model_path, dataset_path, split, out, json_path):
