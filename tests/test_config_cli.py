@@ -50,6 +50,53 @@ def test_from_dict_errors(data, msg):
         from_dict(Outer, data)
 
 
+@dataclass
+class Checked:
+    rate_hz: float = 100.0
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.rate_hz <= 0:
+            raise ConfigError(f"rate_hz must be positive, got {self.rate_hz}")
+        if self.seed < 0:
+            raise ValueError("checked: seed must be >= 0")
+
+
+@pytest.mark.parametrize(
+    "data, msg",
+    [
+        ({"rate_hz": float("inf")}, r"^config.rate_hz: must be a finite number, got inf$"),
+        ({"rate_hz": float("nan")}, r"^config.rate_hz: must be a finite number, got nan$"),
+        ({"rate_hz": -float("inf")}, r"must be a finite number, got -inf"),
+        ({"rate_hz": 1e300}, r"^config.rate_hz: 1e\+300 is out of range"),
+        ({"rate_hz": 10**400}, r"^config.rate_hz: must be a finite number, got a number too large for a float$"),
+        ({"seed": 2**70}, r"^config.seed: \d+ is out of range \(at most 64 bits\)$"),
+        ({"rate_hz": -1.0}, r"^config.rate_hz must be positive, got -1.0$"),  # __post_init__, key-qualified
+    ],
+)
+def test_numbers_finite_and_in_range(data, msg):
+    with pytest.raises(ConfigError, match=msg):
+        from_dict(Checked, data)
+
+
+def test_post_init_errors_qualified_once():
+    # a message naming the class's own section ("checked: ...") is not prefixed twice
+    with pytest.raises(ConfigError, match=r"^top.checked.seed must be >= 0$"):
+        from_dict(Checked, {"seed": -1}, "top.checked")
+    with pytest.raises(ConfigError, match=r"^config: checked: seed must be >= 0$"):
+        from_dict(Checked, {"seed": -1})
+
+
+def test_post_init_errors_name_the_file(tmp_path):
+    p = tmp_path / "c.json"
+    p.write_text('{"rate_hz": -2}')
+    with pytest.raises(ConfigError, match=r"c.json: config.rate_hz must be positive"):
+        load_config(Checked, p)
+    p.write_text('{"rate_hz": NaN}')  # Python's json accepts NaN / Infinity: caught as in TOML
+    with pytest.raises(ConfigError, match=r"c.json: config.rate_hz: must be a finite number, got nan"):
+        load_config(Checked, p)
+
+
 def test_bad_toml_names_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("rate_hz = = 1")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import re
 import tomllib
 import types
 import typing
@@ -19,6 +21,11 @@ from typing import Any, TypeVar
 from margnet.core.errors import ConfigError
 
 T = TypeVar("T")
+#: Largest magnitude any config number may have: beyond it a value is a typo, not a setting
+#: (``1e300`` s of data, a ``1e30`` gain); keys with a physical limit check tighter bounds.
+MAX_ABS_NUMBER = 1e15
+#: Integers (seeds, counts) must fit in 64 bits.
+MAX_ABS_INT = 2**64 - 1
 
 
 def to_dict(cfg) -> dict[str, Any]:
@@ -93,10 +100,12 @@ def _coerce(value, tp, where: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+        return _finite(value, where)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        if abs(value) > MAX_ABS_INT:
+            raise ConfigError(f"{where}: {value} is out of range (at most 64 bits)")
         return value
     if tp is bool:
         if not isinstance(value, bool):
@@ -109,13 +118,45 @@ def _coerce(value, tp, where: str):
     return value
 
 
+def _finite(value: int | float, where: str) -> float:
+    """``value`` as a float, or a ConfigError naming ``where``: NaN, inf and absurd magnitudes are rejected."""
+    try:
+        f = float(value)
+    except OverflowError:  # an integer too large for a float
+        f = math.inf
+    if not math.isfinite(f):
+        shown = value if isinstance(value, float) else "a number too large for a float"
+        raise ConfigError(f"{where}: must be a finite number, got {shown}")
+    if abs(f) > MAX_ABS_NUMBER:
+        raise ConfigError(f"{where}: {f:g} is out of range (|value| <= {MAX_ABS_NUMBER:g})")
+    return f
+
+
+def _qualified(where: str, message: str, names) -> str:
+    """``where.key ...`` when ``message`` starts with one of the dataclass's keys, else ``where: message``."""
+    own = where.rsplit(".", 1)[-1]
+    for sep in (": ", "."):  # the dataclass named its own section ("fast: ..." inside "train.fast")
+        if message.startswith(own + sep):
+            message = message[len(own) + len(sep):]
+            break
+    m = re.match(r"[A-Za-z_]\w*(?=[ :.])", message)
+    if m and m.group() in names:
+        return f"{where}.{message}"
+    return f"{where}: {message}"
+
+
 def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     """Build dataclass ``cls`` from ``data``; missing keys keep their defaults.
+
+    Every number must be finite and at most :data:`MAX_ABS_NUMBER` in magnitude (integers:
+    64 bits). Errors raised by the dataclass's ``__post_init__`` (``ValueError``,
+    ``TypeError``, or a :class:`ConfigError` without a file) are re-raised with ``where``
+    in front, as ``where.key ...`` when the message starts with one of its keys.
 
     Raises
     ------
     ConfigError
-        On unknown keys or values of the wrong type, naming the dotted key.
+        On unknown keys, values of the wrong type or out of range, naming the dotted key.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table, got {type(data).__name__}")
@@ -129,8 +170,12 @@ def from_dict(cls: type[T], data: dict[str, Any], where: str = "config") -> T:
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in data.items()}
     try:
         obj = cls(**kwargs)
+    except ConfigError as e:
+        if e.path is not None:
+            raise
+        raise ConfigError(_qualified(where, str(e), fields)) from None
     except (ValueError, TypeError) as e:
-        raise ConfigError(f"{where}: {e}") from None
+        raise ConfigError(_qualified(where, str(e), fields)) from None
     return obj
 
 

@@ -53,6 +53,13 @@ PRESETS: dict[str, dict] = {
     "paper": {"total_duration_s": 2500.0, "duration_range_s": (30.0, 180.0), "min_scenarios": 25},
 }
 DEFAULT_CLASSES = ("hover", "random", "elevation", "roll", "flip", "loop", "mixed")
+#: Bounds beyond which a config value is a mistake, not a setting: 27.8 h of data, 1-h scenarios,
+#: 100 kHz, 10 000 scenarios, 1e8 samples (a database takes ~310 bytes per sample: ~31 GB).
+MAX_TOTAL_S = 1e5
+MAX_SCENARIO_S = 3600.0
+MAX_RATE_HZ = 1e5
+MAX_SCENARIOS = 10_000
+MAX_SAMPLES = 1e8
 
 
 @dataclass
@@ -75,6 +82,8 @@ class SimConfig:
             raise ConfigError(f"scale must be one of {', '.join(PRESETS)}, got {self.scale!r}")
         if not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
             raise ConfigError(f"rate_hz must be positive, got {self.rate_hz}")
+        if self.rate_hz > MAX_RATE_HZ:
+            raise ConfigError(f"rate_hz {self.rate_hz:g} is out of range (at most {MAX_RATE_HZ:g} Hz)")
         if self.rate_hz < self.maneuvers.fit_knot_hz:
             raise ConfigError(f"rate_hz {self.rate_hz} is below maneuvers.fit_knot_hz {self.maneuvers.fit_knot_hz}")
         if not self.classes:
@@ -83,22 +92,38 @@ class SimConfig:
             check_kind(k)
         if self.total_duration_s is not None and not self.total_duration_s > 0:
             raise ConfigError(f"total_duration_s must be positive, got {self.total_duration_s}")
+        if self.total_duration_s is not None and self.total_duration_s > MAX_TOTAL_S:
+            raise ConfigError(f"total_duration_s {self.total_duration_s:g} s is out of range "
+                              f"(at most {MAX_TOTAL_S:g} s = {MAX_TOTAL_S / 3600:.1f} h)")
         if self.duration_range_s is not None:
             lo, hi = self.duration_range_s
             if not 0 < lo <= hi:
                 raise ConfigError(f"duration_range_s: need 0 < low <= high, got ({lo}, {hi})")
+            if hi > MAX_SCENARIO_S:
+                raise ConfigError(f"duration_range_s: high {hi:g} s is out of range (at most {MAX_SCENARIO_S:g} s)")
         if self.min_scenarios is not None and self.min_scenarios < 1:
             raise ConfigError(f"min_scenarios must be >= 1, got {self.min_scenarios}")
+        if self.min_scenarios is not None and self.min_scenarios > MAX_SCENARIOS:
+            raise ConfigError(f"min_scenarios {self.min_scenarios} is out of range (at most {MAX_SCENARIOS})")
+        if self.total_duration_s is not None and self.total_duration_s * self.rate_hz > MAX_SAMPLES:
+            raise ConfigError(f"total_duration_s {self.total_duration_s:g} s at rate_hz {self.rate_hz:g} is "
+                              f"{self.total_duration_s * self.rate_hz:.3g} samples (at most {MAX_SAMPLES:g})")
 
     def resolved(self) -> SimConfig:
-        """A copy with the preset's values filled in (what is recorded in the database)."""
+        """A copy with the preset's values filled in (what is recorded in the database).
+
+        Checks that the scenario plan is possible (:func:`check_plan`): only here, once the
+        scale is final, since keys left out take the preset's values.
+        """
         p = PRESETS[self.scale]
-        return dataclasses.replace(
+        r = dataclasses.replace(
             self,
             total_duration_s=self.total_duration_s if self.total_duration_s is not None else p["total_duration_s"],
             duration_range_s=tuple(self.duration_range_s or p["duration_range_s"]),
             min_scenarios=self.min_scenarios if self.min_scenarios is not None else p["min_scenarios"],
         )
+        check_plan(r.total_duration_s, *r.duration_range_s, r.min_scenarios)
+        return r
 
 
 @dataclass
@@ -118,6 +143,15 @@ def _seed_int(ss: np.random.SeedSequence) -> int:
     return int((int(a) << 31) ^ int(b)) & ((1 << 63) - 1)
 
 
+def check_plan(total: float, lo: float, hi: float, n_min: int) -> int:
+    """Number of scenarios of a plan (``max(n_min, ceil(total / mid))``); ConfigError when it cannot total ``total``."""
+    n = max(n_min, math.ceil(total / (0.5 * (lo + hi))))
+    if n * lo > total + 1e-9 or n * hi < total - 1e-9:
+        raise ConfigError(f"min_scenarios {n_min}, duration_range_s ({lo:g}, {hi:g}) and total_duration_s {total:g}: "
+                          f"impossible scenario plan ({n} scenarios of {lo:g}-{hi:g} s cannot total {total:g} s)")
+    return n
+
+
 def plan_durations(total: float, lo: float, hi: float, n_min: int, rng: np.random.Generator, rate_hz: float):
     """Scenario durations in ``[lo, hi]`` summing to ``total`` (whole samples), at least ``n_min`` of them.
 
@@ -125,9 +159,7 @@ def plan_durations(total: float, lo: float, hi: float, n_min: int, rng: np.rando
     clipped into the range until both hold (water filling), then rounded to samples with
     the rounding remainder given to the scenario with the most room.
     """
-    n = max(n_min, math.ceil(total / (0.5 * (lo + hi))))
-    if n * lo > total + 1e-9 or n * hi < total - 1e-9:
-        raise ConfigError(f"impossible scenario plan: {n} scenarios of {lo}-{hi} s cannot total {total} s")
+    n = check_plan(total, lo, hi, n_min)
     d = rng.uniform(lo, hi, n)
     for _ in range(100):
         d = np.clip(d * (total / d.sum()), lo, hi)
