@@ -8,13 +8,15 @@ sweep cache -> aggregation -> results.json rows next to the paper's numbers.
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
 
 from _helpers import EARTH_UT, sines_scenario
+from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError
-from margnet.dataset import Dataset, DatasetConfig, build_dataset
+from margnet.dataset import Dataset, DatasetConfig, build_dataset, file_sha256
 from margnet.io.database import write_database
 from margnet.metrics import correlation as metrics
 from margnet.metrics.integration import WindowConfig
@@ -51,6 +53,10 @@ def test_tables_4_and_6(tiny, ecfg, paper_results):
     assert list(t4)[:3] == ["baseline:Acc", "baseline:GRDa", "baseline:EKFa"]  # BASELINES order; no VQF built
     assert len(t4) == 3 + 16 + 4 and len(t6) == 1 + 8 + 2
     # the baselines equal r computed through the other dataset path (arrays of the test split)
+    # timings live apart from the rows: one record per task of each sweep, nothing machine-dependent in rows
+    assert set(res.timings["tasks"]) == {"table4", "table6"} and len(res.timings["tasks"]["table4"]) == 40
+    assert res.timings["tasks"]["table6"]["table4 AccGyrMagGRDe s0"]["cached"] is True
+    assert not any("wall" in k or "worker" in k for rows in res.tables.values() for r in rows.values() for k in r)
     ds = Dataset.open(ds_path)
     for b in ("EKFa", "GRDa", "Acc"):
         X, Y, _ = ds.arrays(b, "test")
@@ -71,9 +77,16 @@ def test_task_identity_follows_dataset_content(tiny, ecfg, tmp_path):
     p = tmp_path / "ds.h5"
     build_dataset(tiny / "db.h5", p, DatasetConfig(filters=[]), seed=1)
     a = ex._task(str(p), "Acc", "linear", 0, 0, ecfg, "a")
+    (tmp_path / "moved").mkdir()
+    copy = tmp_path / "moved" / "copy.h5"
+    shutil.copyfile(p, copy)
     build_dataset(tiny / "db.h5", p, DatasetConfig(filters=[]), seed=2)
     b = ex._task(str(p), "Acc", "linear", 0, 0, ecfg, "b")
-    assert a.config["dataset"] == b.config["dataset"] and a.key != b.key
+    assert a.inputs["dataset"] == b.inputs["dataset"] and a.key != b.key
+    # a copy of the first file elsewhere is the same task (a copied report folder keeps its cache)
+    c = ex._task(str(copy), "Acc", "linear", 0, 0, ecfg, "c")
+    assert c.key == a.key and c.inputs["dataset"] == str(copy.resolve())
+    assert str(tmp_path) not in json.dumps(c.config) and c.config["dataset_sha256"] == file_sha256(copy)
 
 
 def test_train_and_score_ols_identity(tiny):
@@ -124,6 +137,20 @@ def test_position_channels_rate_neurons_and_results(tiny, ecfg, paper_results, t
     built = sorted((tiny / "cache" / "rate_datasets").glob("*.h5"))
     assert [p.name[:5] for p in built] == ["d020-"]  # the main dataset serves 100 Hz
     assert Dataset.open(built[0]).rate_hz == 50.0
+    stamp = built[0].with_name(built[0].name + ".sha256")
+    assert stamp.read_text().strip() == file_sha256(built[0])
+    # a truncated cache file (killed copy, full disk) is rebuilt, not read: the same bytes and results again
+    good = built[0].read_bytes()
+    built[0].write_bytes(good[: len(good) // 3])
+    again = report.Results()
+    assert ex.run_rate(str(tiny / "db.h5"), ds_path, ecfg, tiny / "cache", OPTS, again, divisors=(20, 10),
+                       arch="linear") == rate
+    assert built[0].read_bytes() == good and again.tables["rate"] == res.tables["rate"]
+    stamp.unlink()  # a file without its stamp is not trusted either
+    calls = []
+    ex.run_rate(str(tiny / "db.h5"), ds_path, ecfg, tiny / "cache", OPTS, again, divisors=(20,), arch="linear",
+                build=lambda *a: (calls.append(a), ex._build_at_divisor(*a)))
+    assert len(calls) == 1 and stamp.exists()
     with pytest.raises(DataError, match="not built from this database"):
         other = tmp_path / "other.h5"
         write_database(other, [sines_scenario("000_x", 2.0, np.random.default_rng(0))], config={}, seed=0,
@@ -149,6 +176,28 @@ def test_position_on_dask_matches_in_process(tiny, ecfg, paper_results, tmp_path
     assert a.table7 == b.table7
 
 
+def test_experiment_config_checks_trainer_keys_and_budget():
+    with pytest.raises(ConfigError, match=r"experiment.trainer_config: unknown key 'epochz' \(valid: batch"):
+        from_dict(ex.ExperimentConfig, {"trainer_config": {"epochz": 3}}, "experiment")
+    with pytest.raises(ConfigError, match="experiment.trainer_config.*epochs"):
+        from_dict(ex.ExperimentConfig, {"trainer_config": {"epochs": 0}}, "experiment")
+    with pytest.raises(ConfigError, match=r"unknown key 'patience' \(valid: chunk"):  # lm has max_fail
+        from_dict(ex.ExperimentConfig, {"trainer": "lm", "trainer_config": {"patience": 3}}, "experiment")
+    with pytest.raises(ConfigError, match="must be a finite number"):
+        from_dict(ex.ExperimentConfig, {"trainer_config": {"max_time_s": float("inf")}}, "experiment")
+    for bad, msg in [({"seed": -1}, "experiment.seed must be >= 0"), ({"rate_divisors": [0]}, "rate_divisors"),
+                     ({"channel_hidden": []}, "channel_hidden"), ({"position_hidden": 0}, "position_hidden")]:
+        with pytest.raises(ConfigError, match=msg):
+            from_dict(ex.ExperimentConfig, bad, "experiment")
+    b = ex.training_budget(ex.ExperimentConfig(trainer_config={"epochs": 60, "patience": 10}))
+    assert b == {"trainer": "fast", "epochs": 60, "patience": 10, "max_time_s": None, "deterministic": True}
+    assert ex.training_budget(ex.ExperimentConfig())["patience"] == 20  # the fast trainer's default
+    assert ex.training_budget(ex.ExperimentConfig(trainer="lm"))["patience"] == 6
+    timed = ex.ExperimentConfig(trainer_config={"max_time_s": 15.0})
+    assert ex.training_budget(timed)["deterministic"] is False
+    assert "not reproducible" in ex.budget_text(timed) and "same networks" in ex.budget_text(ex.ExperimentConfig())
+
+
 def test_cfnn_task_through_nn_fit(tiny):
     # a real (small, short) CFNN2 trained by margnet.nn's fast trainer inside the sweep task
     cfg = {"dataset": str(tiny / "ds.h5"), "spec": "AccGyrMagGRDeIMUf", "arch": "cfnn2", "hidden": 6, "seed": 3,
@@ -160,5 +209,6 @@ def test_cfnn_task_through_nn_fit(tiny):
     assert out["r"]["train"]["A"] > 0.5  # it learned something on its own training split
     again = ex.train_and_score(cfg)
     assert again["r"] == out["r"]  # same seed, same network
+    assert set(out["timings"]) == {"fit_s", "train_wall_s"} and "wall_s" not in out
     with pytest.raises(ConfigError, match="epochs"):
         ex.train_and_score(dict(cfg, trainer_config={"epochs": 0}))

@@ -79,7 +79,11 @@ def test_results_json_contract(tmp_path, paper_results):
     res.extra["growth"] = {"t_s": [0, 1]}
     p = res.write(tmp_path / "out" / "results.json", wall_s=12.5)
     doc = json.loads(p.read_text())
-    assert doc["wall_s"] == 12.5 and doc["seed"] == 3 and doc["config"] == {"scale": "quick"}
+    assert doc["timings"]["wall_s"] == 12.5 and doc["seed"] == 3 and doc["config"] == {"scale": "quick"}
+    # the machine-dependent part is one key: dropping it leaves what two runs must share
+    assert "wall_s" not in doc and report.comparable(doc) == {k: v for k, v in doc.items() if k != "timings"}
+    with pytest.raises(DataError, match="timings.wall_s"):
+        report.validate_results(report.comparable(doc))
     row = doc["tables"]["table4"]["baseline:Acc"]
     assert row["mean"] == {"X": 0.4, "Y": 0.2, "Z": 0.9, "A": 0.3}
     assert row["sd"] == {"X": None, "Y": None, "Z": None, "A": None} and row["paper"]["A"] == 0.265

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from margnet.core.errors import ConfigError
+from margnet.core.errors import ConfigError, DataError
 from margnet.paper import sweep
 from margnet.paper.sweep import SweepError, SweepOptions, Task
 
@@ -67,7 +67,7 @@ def test_in_process_sweep_caches_and_resumes(tmp_path):
     assert log.read_text().split() == ["0", "1", "2", "3"]
     doc = json.loads((tmp_path / "cache" / f"{tasks[3].key}.json").read_text())
     assert doc["format"] == sweep.CACHE_FORMAT and doc["config"]["x"] == 3 and doc["result"]["y"] == 9
-    assert doc["fn"] == "test_eval_sweep:square" and doc["wall_s"] >= 0 and "code_version" in doc
+    assert doc["fn"] == "test_eval_sweep:square" and doc["timings"]["wall_s"] >= 0 and "code_version" in doc
     # a corrupt cache file is recomputed, fresh=True recomputes everything
     (tmp_path / "cache" / f"{tasks[0].key}.json").write_text("{truncated")
     sweep.run_sweep(tasks, tmp_path / "cache", opts, log=lambda m: None)
@@ -75,6 +75,69 @@ def test_in_process_sweep_caches_and_resumes(tmp_path):
     sweep.run_sweep(tasks, tmp_path / "cache", SweepOptions(no_dask=True, progress=False, fresh=True),
                     log=lambda m: None)
     assert len(log.read_text().split()) == 9
+
+
+def timed(cfg):
+    # a result with its own timing fields, and an input path that is not part of the identity
+    return {"y": cfg["x"] + 1, "seen": Path(cfg["path"]).name, "timings": {"inner_s": 0.25}}
+
+
+def test_timings_kept_apart_and_inputs_not_hashed(tmp_path):
+    opts = SweepOptions(no_dask=True, progress=False)
+    a = Task(timed, {"x": 1}, label="t1", inputs={"path": str(tmp_path / "a.h5")})
+    b = Task(timed, {"x": 1}, label="t1", inputs={"path": "/elsewhere/a.h5"})
+    assert a.key == b.key == Task(timed, {"x": 1}).key  # where the input lies is not what the task is
+    rec: dict = {}
+    out = sweep.run_sweep([a], tmp_path / "c", opts, log=lambda m: None, timings=rec)
+    assert out == [{"y": 2, "seen": "a.h5"}]  # the result holds no timing
+    assert set(rec["t1"]) == {"wall_s", "worker", "inner_s", "cached"} and rec["t1"]["cached"] is False
+    doc = json.loads((tmp_path / "c" / f"{a.key}.json").read_text())
+    assert "path" not in doc["config"] and doc["timings"]["inner_s"] == 0.25 and "timings" not in doc["result"]
+    # resumed from the cache (moved inputs): the same results, the timing record says cached
+    rec2: dict = {}
+    assert sweep.run_sweep([b], tmp_path / "c", opts, log=lambda m: None, timings=rec2) == out
+    assert rec2["t1"]["cached"] is True and rec2["t1"]["inner_s"] == 0.25
+    with pytest.raises(ConfigError, match="share the key 'x'"):
+        Task(timed, {"x": 1}, inputs={"x": 2})
+
+
+@pytest.mark.parametrize("damage", ["{truncated", "", '{"format": "margnet-sweep-task/1"}', "LIST", "OTHER"])
+def test_damaged_cache_entries_are_recomputed(tmp_path, damage):
+    log = tmp_path / "calls.txt"
+    opts = SweepOptions(no_dask=True, progress=False)
+    t = Task(square, {"x": 5, "log": str(log)})
+    sweep.run_sweep([t], tmp_path / "c", opts, log=lambda m: None)
+    p = tmp_path / "c" / f"{t.key}.json"
+    doc = json.loads(p.read_text())
+    if damage == "LIST":  # valid JSON, right task, but a result that is not a table
+        p.write_text(json.dumps({**doc, "result": [25]}))
+    elif damage == "OTHER":  # another task's entry under this name (a copied or renamed file)
+        p.write_text(json.dumps({**doc, "config": {"x": 6}}))
+    else:
+        p.write_text(damage)
+    msgs = []
+    assert sweep.run_sweep([t], tmp_path / "c", opts, log=msgs.append)[0]["y"] == 25
+    assert "1 damaged cache entries recomputed" in msgs[0] and log.read_text().split() == ["5", "5"]
+    assert json.loads(p.read_text())["result"]["y"] == 25  # rewritten whole
+    msgs.clear()
+    sweep.run_sweep([t], tmp_path / "c", opts, log=msgs.append)
+    assert "1 cached, 0 to run (" in msgs[0]
+
+
+def test_content_sha256_follows_bytes(tmp_path):
+    import hashlib
+
+    p = tmp_path / "f.bin"
+    p.write_bytes(b"abc")
+    assert sweep.content_sha256(p) == hashlib.sha256(b"abc").hexdigest()
+    p.write_bytes(b"abcd")
+    os.utime(p, ns=(1, 2))  # a new size and mtime: hashed again
+    assert sweep.content_sha256(p) == hashlib.sha256(b"abcd").hexdigest()
+    q = tmp_path / "g.bin"
+    q.write_bytes(b"abcd")
+    assert sweep.content_sha256(q) == sweep.content_sha256(p)  # same bytes, same identity, any path
+    with pytest.raises(DataError, match="missing.bin"):
+        sweep.content_sha256(tmp_path / "missing.bin")
 
 
 def test_in_process_failures_reported_after_others_cached(tmp_path):

@@ -45,8 +45,12 @@ def _say(msg: str) -> None:
 
 
 def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
+    """The ExperimentConfig of the flags and ``--config``, every key checked (before any task is dispatched).
+
+    ``--trainer-config`` errors name the flag; the others name the config file when there is one.
+    """
     from margnet.core.config import from_dict, read_config_file, to_dict
-    from margnet.paper.experiments import ExperimentConfig
+    from margnet.paper.experiments import ExperimentConfig, trainer_settings
 
     data = to_dict(ExperimentConfig())
     if cfg_path:
@@ -63,9 +67,17 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
             data["trainer_config"] = json.loads(trainer_config)
         except ValueError as e:
             raise ConfigError(f"--trainer-config: not valid JSON ({e})") from None
+        if not isinstance(data["trainer_config"], dict):
+            raise ConfigError("--trainer-config: expected a JSON object of trainer keys, e.g. '{\"epochs\": 50}'")
+        trainer_settings(data.get("trainer", "fast"), data["trainer_config"], "--trainer-config")
     if fine:
         data["hidden_step"] = 1
-    return from_dict(ExperimentConfig, data, "experiment")
+    try:
+        return from_dict(ExperimentConfig, data, "experiment")
+    except ConfigError as e:
+        if cfg_path and e.path is None:
+            raise ConfigError(str(e), cfg_path) from None
+        raise
 
 
 @click.command("experiment")
@@ -76,7 +88,7 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
 @click.option("--database", type=click.Path(dir_okay=False), default=None,
               help="Database the dataset was built from (needed by 'rate').")
 @click.option("--repeats", type=click.IntRange(1), default=None, help="Seeds per configuration (default 1).")
-@click.option("--seed", type=int, default=None, help="First seed (default 0).")
+@click.option("--seed", type=click.IntRange(0), default=None, help="First seed (default 0).")
 @click.option("--trainer", type=click.Choice(["fast", "lm"]), default=None, help="Trainer (default fast).")
 @click.option("--trainer-config", default=None, metavar="JSON", help='Trainer keys, e.g. \'{"epochs": 50}\'.')
 @click.option("--fine", is_flag=True, help="neurons: every H from 10 to 50 (default every 5).")
@@ -87,6 +99,7 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
     """Run one experiment of the paper on DATASET; writes OUT/report.md, figures and results.json."""
     from margnet.core.config import to_dict
     from margnet.paper import report
+    from margnet.paper.experiments import budget_text, training_budget
     from margnet.paper.reproduce import build_report, run_experiment, write_figures, write_results
 
     t0 = time.perf_counter()
@@ -94,11 +107,12 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
     outp = Path(out)
     paper = report.load_paper_results()
     results = report.Results(config={"experiment": name, **to_dict(ecfg)}, seed=ecfg.seed)
+    results.extra["training_budget"] = training_budget(ecfg)
     run_experiment(name, dataset, ecfg, outp / "cache", _sweep(**sw), results, paper, database)
     wall = time.perf_counter() - t0
     figs = write_figures(results, outp)
-    report.write_markdown(outp / "report.md", build_report(results, paper, figs,
-                                                           f"Experiment `{name}` on `{dataset}`, {wall:.0f} s."))
+    header = f"Experiment `{name}` on `{dataset}`, {wall:.0f} s. {budget_text(ecfg)}"
+    report.write_markdown(outp / "report.md", build_report(results, paper, figs, header))
     write_results(results, outp, wall)
     click.echo(f"{outp / 'report.md'}")
 
@@ -107,7 +121,7 @@ def experiment(name, dataset, out, database, repeats, seed, trainer, trainer_con
 @click.option("--scale", type=click.Choice(["quick", "paper"]), default="quick", show_default=True)
 @click.option("--out", "out", type=OutputDir(), required=True, help="Output folder (resumable).")
 @click.option("--repeats", type=click.IntRange(1), default=None, help="Seeds per configuration (preset's default).")
-@click.option("--seed", type=int, default=None, help="Master seed (default 0).")
+@click.option("--seed", type=click.IntRange(0), default=None, help="Master seed (default 0).")
 @click.option("--database", type=click.Path(dir_okay=False), default=None, help="Use this database (skip simulation).")
 @click.option("--dataset", type=click.Path(dir_okay=False), default=None,
               help="Use this dataset (skip simulation and dataset building; 'rate' then needs --database).")
@@ -119,6 +133,7 @@ def reproduce(scale, out, repeats, seed, database, dataset, experiments, cfg_pat
     """Database -> dataset -> all experiments -> OUT/report.md, PNG figures and OUT/results.json."""
     from margnet.core.config import read_config_file
     from margnet.paper import report
+    from margnet.paper.experiments import EXPERIMENT_NAMES
     from margnet.paper.reproduce import headline_markdown, make_config
     from margnet.paper.reproduce import reproduce as run
 
@@ -130,9 +145,12 @@ def reproduce(scale, out, repeats, seed, database, dataset, experiments, cfg_pat
         over.setdefault("experiment", {})["seed"] = seed
     if experiments:
         over["experiments"] = [e.strip() for e in experiments.split(",") if e.strip()]
-    cfg = make_config(scale, over)
+        bad = [e for e in over["experiments"] if e not in EXPERIMENT_NAMES]
+        if bad:
+            raise ConfigError(f"--experiments: unknown experiment {bad[0]!r} (valid: {', '.join(EXPERIMENT_NAMES)})")
+    cfg = make_config(scale, over, source=cfg_path)  # every key checked, before any stage runs
     doc = run(cfg, out, _sweep(**sw), database=database, dataset=dataset, say=_say)
     res = report.Results(doc["config"], doc["seed"])
     res.tables, res.table7 = doc["tables"], doc["table7"]
     click.echo(headline_markdown(res, report.load_paper_results()))
-    click.echo(f"wall {doc['wall_s']:.1f} s; report: {Path(out) / 'report.md'}")
+    click.echo(f"wall {doc['timings']['wall_s']:.1f} s; report: {Path(out) / 'report.md'}")

@@ -20,6 +20,15 @@ Scores
 r per split (train / validation / test) as :func:`margnet.metrics.correlation.r_xyza`;
 tables report the **test** split as the paper does (rTE). Baselines (Acc, GRDa,
 EKFa, VQFa) are scored the same way on the same split.
+
+Reproducibility
+---------------
+A task's identity is its dataset's SHA-256 (not its path) and the training settings;
+the training budget is epochs (and early stopping on the validation split), so the
+same seed gives the same network on any machine load. A wall-clock limit
+(``trainer_config.max_time_s``) is an explicit opt-in: :func:`training_budget` marks
+such results as load-dependent, and the report says so. Timings are kept out of the
+results (``results.timings``).
 """
 
 from __future__ import annotations
@@ -27,7 +36,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -36,13 +44,14 @@ import numpy as np
 from margnet import nn
 from margnet.core.config import from_dict
 from margnet.core.errors import ConfigError, DataError
-from margnet.core.provenance import config_hash
-from margnet.dataset import Dataset, DatasetConfig, build_dataset, file_sha256
+from margnet.core.provenance import config_hash, write_text_atomic
+from margnet.dataset import Dataset, DatasetConfig, build_dataset
 from margnet.features import channels as ch
 from margnet.metrics import correlation as metrics
 from margnet.metrics.integration import WindowConfig, draw_windows, integrate_window, position_experiment
+from margnet.nn.configs import FastConfig, LMConfig
 from margnet.paper.report import paper_rows
-from margnet.paper.sweep import SweepOptions, Task, run_sweep
+from margnet.paper.sweep import SweepOptions, Task, content_sha256, run_sweep
 
 SPLITS = ("train", "validation", "test")
 ARCHS = ("cfnn1", "cfnn2", "ftdnn", "linear")
@@ -52,6 +61,7 @@ BEST_SPEC = "AccGyrMagGRDeIMUf"
 #: Appendix A divisors of the 1 kHz raw rate (10 -> 100 Hz, the default).
 RATE_DIVISORS = (50, 40, 32, 25, 20, 16, 12, 10, 8, 6, 4)
 EXPERIMENT_NAMES = ("baselines", "table4", "table6", "neurons", "position", "rate", "channels")
+TRAINER_CONFIGS = {"fast": FastConfig, "lm": LMConfig}
 
 
 @dataclass
@@ -67,7 +77,9 @@ class ExperimentConfig:
     trainer : str
         ``"fast"`` or ``"lm"`` (:mod:`margnet.nn`).
     trainer_config : dict
-        Trainer keys (e.g. ``{"epochs": 100, "max_time_s": 60}``).
+        Trainer keys (:class:`margnet.nn.FastConfig` / :class:`margnet.nn.LMConfig`, e.g.
+        ``{"epochs": 60, "patience": 10}``), checked here, before any task runs. A
+        ``max_time_s`` makes results depend on the machine's load (opt-in; reported).
     hidden_step : int
         Step of H in the neuron sweep (5; ``--fine`` = 1), from 10 to 50.
     position_hidden : int
@@ -102,12 +114,55 @@ class ExperimentConfig:
     def __post_init__(self):
         if self.repeats < 1:
             raise ValueError("repeats must be >= 1")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.hidden_step < 1:
             raise ValueError("hidden_step must be >= 1")
+        if self.trainer not in TRAINER_CONFIGS:
+            raise ValueError(f"trainer {self.trainer!r} is not one of {', '.join(TRAINER_CONFIGS)}")
+        trainer_settings(self.trainer, self.trainer_config)  # unknown keys / bad values: one error, now
+        for name in ("position_hidden", "rate_hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.channel_hidden or min(self.channel_hidden) < 1:
+            raise ValueError(f"channel_hidden must be a non-empty list of H >= 1, got {list(self.channel_hidden)}")
+        if not self.rate_divisors or min(self.rate_divisors) < 1:
+            raise ValueError(f"rate_divisors must be a non-empty list of integers >= 1, got {list(self.rate_divisors)}")
+        if self.figure_windows < 0:
+            raise ValueError(f"figure_windows must be >= 0, got {self.figure_windows}")
+        if not self.figure_window_s > 0:
+            raise ValueError(f"figure_window_s must be positive, got {self.figure_window_s}")
 
     @property
     def seeds(self) -> list[int]:
         return [self.seed + k for k in range(self.repeats)]
+
+
+def trainer_settings(trainer: str, trainer_config: Mapping, where: str = "trainer_config"):
+    """The trainer's config dataclass built from ``trainer_config``; ConfigError naming ``where``."""
+    if trainer not in TRAINER_CONFIGS:
+        raise ConfigError(f"trainer {trainer!r} is not one of {', '.join(TRAINER_CONFIGS)}")
+    return from_dict(TRAINER_CONFIGS[trainer], dict(trainer_config or {}), where)
+
+
+def training_budget(ecfg: ExperimentConfig) -> dict:
+    """What bounds each training: epochs, patience, and whether a wall-clock limit makes it load-dependent."""
+    t = trainer_settings(ecfg.trainer, ecfg.trainer_config)
+    patience = t.patience_or_default if isinstance(t, FastConfig) else t.max_fail
+    return {"trainer": ecfg.trainer, "epochs": t.epochs, "patience": patience, "max_time_s": t.max_time_s,
+            "deterministic": t.max_time_s is None}
+
+
+def budget_text(ecfg: ExperimentConfig) -> str:
+    """One sentence on the training budget for reports."""
+    b = training_budget(ecfg)
+    text = (f"Training budget: at most {b['epochs']} epochs, stopping after {b['patience']} epochs without "
+            f"validation improvement")
+    if b["deterministic"]:
+        return text + " (no wall-clock limit: the same seed gives the same networks and tables at any machine load)."
+    return (text + f", **and a wall-clock limit of {b['max_time_s']:g} s per network "
+            f"(`trainer_config.max_time_s`): the networks depend on the machine's load, so these tables are not "
+            f"reproducible**.")
 
 
 # --- models ------------------------------------------------------------------------------
@@ -169,8 +224,9 @@ def train_and_score(cfg: Mapping) -> dict:
     Returns
     -------
     dict
-        ``r`` (split -> ``{"X","Y","Z","A"}``), ``parameters``, ``wall_s`` (training),
-        ``epochs``, ``stopped``; plus ``position`` and ``traces`` when asked.
+        ``r`` (split -> ``{"X","Y","Z","A"}``), ``parameters``, ``epochs``, ``stopped``,
+        ``best_epoch``, ``timings`` (``fit_s``, ``train_wall_s``: taken out of the result by
+        the sweep); plus ``position`` and ``traces`` when asked.
     """
     arch = cfg.get("arch")
     if arch not in ARCHS:
@@ -193,9 +249,10 @@ def train_and_score(cfg: Mapping) -> dict:
         if preds[s].shape != Y.shape or not np.all(np.isfinite(preds[s])):
             raise DataError(f"model {arch}/{spec}: predictions on {s} are not finite (N, 3)")
         r[s] = metrics.r_xyza(Y, preds[s], f"{arch} {spec} {s}")
-    out = {"r": r, "parameters": int(info.get("parameters", 0)), "wall_s": wall,
+    out = {"r": r, "parameters": int(info.get("parameters", 0)),
            "epochs": int(info.get("epochs", 0)), "stopped": str(info.get("stopped", "")),
-           "best_epoch": int(info.get("best_epoch", 0))}
+           "best_epoch": int(info.get("best_epoch", 0)),
+           "timings": {"fit_s": wall, "train_wall_s": float(info.get("train_wall_s", wall))}}
     if cfg.get("position") is not None or cfg.get("traces"):
         names = ds.split_names("validation")
         per_sc = _split_by_scenario(preds["validation"], data["validation"][2], names)
@@ -261,30 +318,17 @@ def model_name(arch: str, hidden: int) -> str:
     return "LINEAR" if arch == "linear" else f"{arch.upper()}H{hidden}"
 
 
-def dataset_id(path: str | Path) -> str:
-    """Content identity of a dataset file from what it records (source database SHA-256, config, seed).
-
-    Part of every task config, so a dataset rebuilt differently at the same path never
-    hits results cached for the old one.
-    """
-    st = Path(path).stat() if Path(path).exists() else None
-    return _dataset_id(str(Path(path).resolve()), st.st_mtime_ns if st else 0, st.st_size if st else 0)
-
-
-@lru_cache(maxsize=64)
-def _dataset_id(path: str, _mtime_ns: int, _size: int) -> str:
-    ds = _open_dataset(path)
-    return config_hash({"source_db_sha256": ds.attrs.get("source_db_sha256"), "config": ds.config,
-                        "seed": ds.seed, "decimation": ds.decimation, "names": ds.names})
-
-
 def _task(dataset: str, spec: str, arch: str, hidden: int, seed: int, ecfg: ExperimentConfig,
           label: str, **extra) -> Task:
+    """A ``train_and_score`` task: identified by the dataset's SHA-256, its path passed as an input.
+
+    A dataset rebuilt differently at the same path never hits the old results, and a
+    copied or moved folder keeps its cache.
+    """
     ch.parse(spec)
-    cfg = {"dataset": str(Path(dataset).resolve()), "dataset_id": dataset_id(dataset), "spec": spec, "arch": arch,
-           "hidden": int(hidden),
+    cfg = {"dataset_sha256": content_sha256(dataset), "spec": spec, "arch": arch, "hidden": int(hidden),
            "seed": int(seed), "trainer": ecfg.trainer, "trainer_config": dict(ecfg.trainer_config), **extra}
-    return Task(TASK_FN, cfg, label=label)
+    return Task(TASK_FN, cfg, label=label, inputs={"dataset": str(Path(dataset).resolve())})
 
 
 def table_rows(paper: Mapping, table: str) -> list[dict]:
@@ -316,6 +360,11 @@ def _agg_r(results: Sequence[Mapping], split: str = "test") -> dict:
     return metrics.aggregate([r["r"][split] for r in results])
 
 
+def _times(results, sweep: str) -> dict:
+    """Where ``run_sweep`` records the task timings of one sweep: ``results.timings["tasks"][sweep]``."""
+    return results.timings.setdefault("tasks", {}).setdefault(sweep, {})
+
+
 def run_table(table: str, dataset: str, paper: Mapping, ecfg: ExperimentConfig, cache_dir: str | Path,
               opts: SweepOptions, results, arch: str | None = None, hidden: int | None = None,
               t4_model: tuple[str, int] = ("cfnn1", 18)) -> None:
@@ -330,7 +379,7 @@ def run_table(table: str, dataset: str, paper: Mapping, ecfg: ExperimentConfig, 
     if table == "table4":
         run_baselines(dataset, paper, results)
     tasks = table_tasks(dataset, paper, table, ecfg, arch, hidden, t4_model)
-    out = run_sweep(tasks, cache_dir, opts, description=table)
+    out = run_sweep(tasks, cache_dir, opts, description=table, timings=_times(results, table))
     by_spec: dict[tuple[str, str], list] = {}
     for t, o in zip(tasks, out, strict=True):
         by_spec.setdefault((t.config["arch"], t.config["spec"]), []).append(o)
@@ -343,8 +392,7 @@ def run_table(table: str, dataset: str, paper: Mapping, ecfg: ExperimentConfig, 
     for r in table_rows(paper, table):
         res = by_spec[(arch, r["spec"])][:len(ecfg.seeds)]
         results.add_r_row(table, f"{r['group']}:{r['spec']}", _agg_r(res), label=f"{r['spec']} ({tname})",
-                          group=r["group"], spec=r["spec"], dim=ch.dim(r["spec"]), paper=r["r"], model=tname,
-                          train_wall_s=float(np.mean([o["wall_s"] for o in res])))
+                          group=r["group"], spec=r["spec"], dim=ch.dim(r["spec"]), paper=r["r"], model=tname)
 
 
 def run_baselines(dataset: str, paper: Mapping, results) -> dict[str, dict]:
@@ -365,7 +413,7 @@ def run_neurons(dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOpti
     hs = neuron_hiddens(ecfg.hidden_step)
     tasks = [_task(dataset, spec, a, h, s, ecfg, f"neurons {a} H{h} s{s}") for a in archs for h in hs
              for s in ecfg.seeds]
-    out = iter(run_sweep(tasks, cache_dir, opts, description="neurons"))
+    out = iter(run_sweep(tasks, cache_dir, opts, description="neurons", timings=_times(results, "neurons")))
     curves: dict[str, dict] = {}
     k = len(ecfg.seeds)
     for a in archs:
@@ -400,7 +448,7 @@ def run_position(dataset: str, paper: Mapping, ecfg: ExperimentConfig, cache_dir
     traces = [[n, k0, m, stride] for n, k0, m in wins]
     tasks = [_task(dataset, spec, arch, h, s, ecfg, f"position {name} s{s}", position=wdict,
                    traces=traces if s == ecfg.seeds[0] else None) for s in ecfg.seeds]
-    out = run_sweep(tasks, cache_dir, opts, description="position")
+    out = run_sweep(tasks, cache_dir, opts, description="position", timings=_times(results, "position"))
     # baselines and truth: deterministic, computed here on the same windows
     names = ds.split_names("validation")
     scen = {n: ds.scenario(n) for n in names}
@@ -450,7 +498,7 @@ def run_channels(dataset: str, ecfg: ExperimentConfig, cache_dir, opts: SweepOpt
     variants = [("all", spec)] + list(ch.skip_variants(spec))
     tasks = [_task(dataset, v, arch, h, s, ecfg, f"channels H{h} -{c} s{s}")
              for h in ecfg.channel_hidden for c, v in variants for s in ecfg.seeds]
-    out = iter(run_sweep(tasks, cache_dir, opts, description="channels"))
+    out = iter(run_sweep(tasks, cache_dir, opts, description="channels", timings=_times(results, "channels")))
     fig = {"channels": [c for c, _ in variants], "nets": {}}
     for h in ecfg.channel_hidden:
         net = model_name(arch, h) if arch != "linear" else f"LINEAR{h}"
@@ -471,7 +519,7 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
     """Appendix A: the dataset rebuilt at each divisor of the raw rate, CFNN2 trained on each."""
     ds = _open_dataset(dataset)
     divisors = list(divisors or ecfg.rate_divisors)
-    sha = file_sha256(database)
+    sha = content_sha256(database)
     if ds.attrs.get("source_db_sha256") not in (None, sha):
         raise DataError(f"dataset {dataset} was not built from this database (SHA-256 differs)", database)
     work = Path(cache_dir) / "rate_datasets"
@@ -482,12 +530,11 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
             continue
         # named by what defines it, so a changed database or config never reuses a stale file
         p = work / f"d{d:03d}-{config_hash({'db': sha, 'config': ds.config, 'seed': ds.seed, 'd': d})}.h5"
-        if not p.exists():
-            (build or _build_at_divisor)(database, str(p), d, ds.config, ds.seed)
+        cached_dataset(p, lambda p=p, d=d: (build or _build_at_divisor)(database, str(p), d, ds.config, ds.seed))
         paths[d] = str(p)
     tasks = [_task(paths[d], spec, arch, ecfg.rate_hidden, s, ecfg, f"rate d{d} s{s}")
              for d in divisors for s in ecfg.seeds]
-    out = iter(run_sweep(tasks, cache_dir, opts, description="rate"))
+    out = iter(run_sweep(tasks, cache_dir, opts, description="rate", timings=_times(results, "rate")))
     raw = ds.rate_hz * ds.decimation
     fig = {"divisors": list(divisors), "rates_hz": [raw / d for d in divisors], "r": {}}
     rows = {ax: {"mean": [], "sd": []} for ax in metrics.AXES}
@@ -501,6 +548,27 @@ def run_rate(database: str, dataset: str, ecfg: ExperimentConfig, cache_dir, opt
     fig["r"] = rows
     results.extra["rate"] = fig
     return fig
+
+
+def cached_dataset(path: Path, build: Callable[[], Any]) -> bool:
+    """Make sure the cache file ``path`` is whole: rebuild it unless its SHA-256 matches its ``.sha256`` stamp.
+
+    ``build()`` writes ``path`` (atomically); the stamp ``<path>.sha256`` is written after it,
+    so a file without a matching stamp (truncated, damaged, or left by an older version)
+    is rebuilt, never read. Returns True when it was (re)built.
+    """
+    stamp = path.with_name(path.name + ".sha256")
+    if path.exists() and stamp.exists():
+        try:
+            if stamp.read_text().strip() == content_sha256(path):
+                return False
+        except (OSError, DataError):
+            pass
+    for f in (stamp, path):
+        f.unlink(missing_ok=True)
+    build()
+    write_text_atomic(stamp, content_sha256(path) + "\n")
+    return True
 
 
 def _build_at_divisor(database: str, out: str, divisor: int, base_config: Mapping, seed: int) -> None:

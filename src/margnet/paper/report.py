@@ -2,14 +2,21 @@
 
 ``results.json`` (contract of ``margnet reproduce``, issue 6)::
 
-    {"format": "margnet-results/1", "code_version": ..., "config": {...}, "seed": S, "wall_s": W,
+    {"format": "margnet-results/2", "code_version": ..., "config": {...}, "seed": S,
      "tables": {"table4": {"<row>": {"label", "group", "spec", "dim",
                                       "mean": {"X","Y","Z","A"}, "sd": {"X","Y","Z","A"} (null with 1 seed),
                                       "n": seeds, "paper": {"X","Y","Z","A"} or null}, ...},
                 "table6": {...}, "rate": {...}, "channels_CFNN2H15": {...}, ...},
      "table7": {"<method>": {"5s": {"mean": [x, y, z], "sd": [...] or null, "n": seeds,
                                      "paper": [x, y, z] or null}, "10s": ..., "15s": ...}},
-     "extra": {...}}                   # curves and anything else an experiment stores
+     "extra": {...},                   # curves and anything else an experiment stores
+     "timings": {"wall_s": W, "stages_s": {...}, "tasks": {"<sweep>": {"<task label>":
+                 {"wall_s", "fit_s", "train_wall_s", "worker", "cached"}}}}}
+
+Everything that depends on the machine (wall times, worker names, whether a task came
+from the cache) is under ``timings`` and nowhere else: two runs of the same
+configuration and seed give ``results.json`` documents equal once ``timings`` is
+dropped (:func:`comparable`).
 
 Markdown tables put, for every axis, our value (mean +- sd over seeds), the paper's
 value and the difference (ours - paper) side by side.
@@ -27,7 +34,7 @@ import numpy as np
 from margnet.core.errors import DataError
 from margnet.core.provenance import code_version, write_json_atomic, write_text_atomic
 
-RESULTS_FORMAT = "margnet-results/1"
+RESULTS_FORMAT = "margnet-results/2"
 AXES = ("X", "Y", "Z", "A")
 #: Paper table key in paper_results.json -> its groups in printing order.
 PAPER_TABLES = {
@@ -176,6 +183,7 @@ class Results:
         self.tables: dict[str, dict[str, dict]] = {}
         self.table7: dict[str, dict[str, dict]] = {}
         self.extra: dict = {}
+        self.timings: dict = {}  # machine-dependent: wall times, workers (results.json "timings")
 
     def add_r_row(self, table: str, key: str, agg: Mapping, *, label: str | None = None, group: str | None = None,
                   spec: str | None = None, dim: int | None = None, paper: Mapping | None = None, **info) -> dict:
@@ -209,7 +217,8 @@ class Results:
 
     def to_dict(self, wall_s: float) -> dict:
         return {"format": RESULTS_FORMAT, "code_version": code_version(), "config": self.config, "seed": self.seed,
-                "wall_s": float(wall_s), "tables": self.tables, "table7": self.table7, "extra": self.extra}
+                "tables": self.tables, "table7": self.table7, "extra": self.extra,
+                "timings": {**self.timings, "wall_s": float(wall_s)}}
 
     def write(self, path: str | Path, wall_s: float) -> Path:
         doc = self.to_dict(wall_s)
@@ -222,8 +231,8 @@ def validate_results(doc: Mapping, path: str | Path | None = None) -> None:
     """Check a results document against the contract; DataError naming the first problem."""
     if doc.get("format") != RESULTS_FORMAT:
         raise DataError(f"results: format {doc.get('format')!r}, expected {RESULTS_FORMAT!r}", path)
-    if not isinstance(doc.get("wall_s"), (int, float)):
-        raise DataError("results: 'wall_s' missing or not a number", path)
+    if not isinstance((doc.get("timings") or {}).get("wall_s"), (int, float)):
+        raise DataError("results: 'timings.wall_s' missing or not a number", path)
     for t, rows in doc.get("tables", {}).items():
         for k, row in rows.items():
             for part in ("mean", "sd"):
@@ -233,6 +242,11 @@ def validate_results(doc: Mapping, path: str | Path | None = None) -> None:
         for h, cell in per_h.items():
             if len(cell.get("mean") or []) != 3:
                 raise DataError(f"results: table7.{m}.{h}.mean must be [x, y, z]", path)
+
+
+def comparable(doc: Mapping) -> dict:
+    """A results document without its machine-dependent ``timings``: what two runs must share byte for byte."""
+    return {k: v for k, v in doc.items() if k != "timings"}
 
 
 def markdown_document(title: str, sections: Sequence[tuple[str, str]], preamble: str = "") -> str:

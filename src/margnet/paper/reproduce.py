@@ -1,18 +1,25 @@
 """``margnet reproduce``: database -> dataset -> every experiment -> report.md, figures, results.json.
 
 Stages write into one output folder and are resumable: the database and the dataset
-are rebuilt only when their config hash (recorded in ``stages.json``) changed, and the
-experiments' tasks are cached per config hash under ``cache/``. An interrupted run
-started again with the same arguments continues where it stopped.
+are rebuilt only when their config hash changed or their bytes no longer match the
+SHA-256 recorded in ``stages.json`` (a damaged file is rebuilt, never read), and the
+experiments' tasks are cached under ``cache/`` by content (the dataset's SHA-256, not
+its path: a copied or moved folder keeps its cache). An interrupted run started again
+with the same arguments continues where it stopped and ends with the same
+``results.json`` as a clean run, apart from its ``timings``.
+
+The whole config (sim, dataset, experiment, trainer keys, window horizons against the
+dataset rate) is checked when it is made (:func:`make_config`), before any work.
 
 Scales (``PRESETS``; a TOML/JSON ``--config`` file overrides any key):
 
 * ``quick`` -- a 900-s database (the sim's quick preset stretched to 30 scenarios of
-  20-40 s: 300 s is too little for a network to generalise), one seed, a capped fast
-  trainer, H in {10, 30, 50} for Fig. 9, divisors {50, 25, 10, 4} for Fig. A1, Appendix B
-  for CFNN2H15 only.
+  20-40 s: 300 s is too little for a network to generalise), one seed, the fast trainer
+  with a budget of 60 epochs / patience 10 (epochs, not seconds: the tables do not
+  depend on the machine's load), H in {10, 30, 50} for Fig. 9, divisors {50, 25, 10, 4}
+  for Fig. A1, Appendix B for CFNN2H15 only.
 * ``paper`` -- the 2500-s database of the paper, 3 seeds, the fast trainer's
-  defaults, H = 10, 15, ..., 50, all eleven divisors.
+  defaults (300 epochs, patience 20), H = 10, 15, ..., 50, all eleven divisors.
 """
 
 from __future__ import annotations
@@ -28,10 +35,11 @@ from typing import Any, Literal
 from margnet.core.config import from_dict, to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import atomic_path, config_hash, write_json_atomic
-from margnet.dataset import DatasetConfig, build_dataset, file_sha256
+from margnet.dataset import Dataset, DatasetConfig, build_dataset
+from margnet.metrics.integration import WindowConfig
 from margnet.paper import experiments as ex
 from margnet.paper import figures, report
-from margnet.paper.sweep import SweepOptions, session
+from margnet.paper.sweep import SweepOptions, content_sha256, session
 from margnet.sim.simulate import SimConfig, run_simulation
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -40,9 +48,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         # with 300 s (15 scenarios, 2 in the test split) a network sees too few headings and
         # flights to generalise (docs/evaluate.md), so the demo would only show split luck.
         "sim": {"total_duration_s": 900.0, "min_scenarios": 30, "duration_range_s": [20.0, 40.0]},
+        # a budget of epochs, never seconds: a wall-clock cap made the tables depend on the machine's load
+        # (issue 15); 60 epochs / patience 10 keeps the quick run about as long as the old 15-s cap did
         "experiment": {"repeats": 1, "hidden_step": 20, "rate_divisors": [50, 25, 10, 4],
                        "channel_hidden": [15],
-                       "trainer_config": {"epochs": 100, "patience": 15, "max_time_s": 15.0}},
+                       "trainer_config": {"epochs": 60, "patience": 10}},
     },
     "paper": {
         "experiment": {"repeats": 3, "hidden_step": 5},
@@ -82,6 +92,37 @@ class ReproduceConfig:
         bad = [e for e in self.experiments if e not in ex.EXPERIMENT_NAMES]
         if bad:
             raise ValueError(f"unknown experiment {bad[0]!r} (valid: {', '.join(ex.EXPERIMENT_NAMES)})")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        # the sim and dataset tables are plain dicts here: check them now, not when the stage runs
+        simcfg = self.sim_config()
+        try:
+            simcfg = simcfg.resolved()  # the scenario plan of the final scale
+        except ConfigError as e:
+            raise ConfigError(f"sim: {e}") from None
+        dcfg = self.dataset_config()
+        try:
+            rate = simcfg.rate_hz / dcfg.factor(simcfg.rate_hz)
+        except ConfigError as e:
+            raise ConfigError(f"dataset: {e}") from None
+        if "position" in self.experiments:
+            check_windows(self.experiment.windows, rate, "experiment.windows", "the dataset's")
+
+    def sim_config(self) -> SimConfig:
+        return from_dict(SimConfig, {**self.sim, "scale": self.scale}, "sim")
+
+    def dataset_config(self) -> DatasetConfig:
+        return from_dict(DatasetConfig, dict(self.dataset), "dataset")
+
+
+def check_windows(w: WindowConfig, rate_hz: float, where: str = "windows", what: str = "the") -> None:
+    """ConfigError unless every horizon and the curve step of ``w`` are whole numbers of samples at ``rate_hz``."""
+    for key, values in (("horizons_s", w.horizons_s), ("curve_step_s", (w.curve_step_s,))):
+        for v in values:
+            n = v * rate_hz
+            if round(n) < 1 or abs(round(n) - n) > 1e-6 * max(1.0, n):
+                raise ConfigError(f"{where}.{key}: {v:g} s is not a whole number of samples at {what} rate "
+                                  f"{rate_hz:.6g} Hz")
 
 
 def _merge(base: dict, over: Mapping) -> dict:
@@ -91,14 +132,23 @@ def _merge(base: dict, over: Mapping) -> dict:
     return out
 
 
-def make_config(scale: str, overrides: Mapping | None = None) -> ReproduceConfig:
-    """The preset of ``scale`` with ``overrides`` (a nested dict, e.g. from a TOML file) on top."""
+def make_config(scale: str, overrides: Mapping | None = None, source: str | Path | None = None) -> ReproduceConfig:
+    """The preset of ``scale`` with ``overrides`` (a nested dict, e.g. from a TOML file) on top.
+
+    Every key is checked here (ConfigError naming the key, and the file ``source`` the
+    overrides came from), so a bad value stops the run before any stage starts.
+    """
     if scale not in PRESETS:
         raise ConfigError(f"unknown scale {scale!r} (valid: {', '.join(PRESETS)})")
     data = _merge({"scale": scale, **PRESETS[scale]}, overrides or {})
-    if data.get("scale") != scale:
-        raise ConfigError(f"config file sets scale {data.get('scale')!r} but --scale is {scale!r}")
-    return from_dict(ReproduceConfig, data, "reproduce")
+    try:
+        if data.get("scale") != scale:
+            raise ConfigError(f"config file sets scale {data.get('scale')!r} but --scale is {scale!r}")
+        return from_dict(ReproduceConfig, data, "reproduce")
+    except ConfigError as e:
+        if source is None or e.path is not None:
+            raise
+        raise ConfigError(str(e), source) from None
 
 
 # --- one experiment ------------------------------------------------------------------------
@@ -248,21 +298,49 @@ def build_report(results: report.Results, paper: Mapping, figs: Mapping[str, str
 # --- the whole pipeline --------------------------------------------------------------------
 
 
+def _read_stamps(path: Path) -> dict:
+    try:
+        stamps = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError):
+        return {}  # damaged: every stage is checked again (and rebuilt)
+    return stamps if isinstance(stamps, dict) else {}
+
+
 def _stage(out: Path, name: str, cfg: dict, target: Path, build: Callable[[], Any], say) -> tuple[Path, float]:
-    """Run ``build`` unless ``target`` exists and ``stages.json`` records the same config hash."""
+    """Run ``build`` unless ``target`` exists, ``stages.json`` records the same config hash and its SHA-256 matches.
+
+    The stamp is ``{"config": hash, "sha256": of the target's bytes}``: a target that was
+    truncated or changed since it was built is rebuilt; the folder can be copied or moved.
+    """
     stamp_path = out / "stages.json"
-    stamps = json.loads(stamp_path.read_text()) if stamp_path.exists() else {}
+    stamps = _read_stamps(stamp_path)
     h = config_hash(cfg)
-    if target.exists() and stamps.get(name) == h:
-        say(f"{name}: {target} is up to date (config {h})")
-        return target, 0.0
+    st = stamps.get(name)
+    if target.exists() and isinstance(st, dict) and st.get("config") == h:
+        if st.get("sha256") == content_sha256(target):
+            say(f"{name}: {target} is up to date (config {h})")
+            return target, 0.0
+        say(f"{name}: {target} does not match its recorded SHA-256 (damaged): rebuilding")
     t0 = time.perf_counter()
     build()
     dt = time.perf_counter() - t0
-    stamps[name] = h
+    stamps = _read_stamps(stamp_path)
+    stamps[name] = {"config": h, "sha256": content_sha256(target)}
     write_json_atomic(stamp_path, stamps)
     say(f"{name}: built {target} in {dt:.1f} s")
     return target, dt
+
+
+def _recorded_path(p: str | Path | None, out: Path) -> str | None:
+    """A path as results.json records it: relative to ``out`` when inside it (the folder can move)."""
+    if p is None:
+        return None
+    try:
+        return Path(p).resolve().relative_to(out.resolve()).as_posix()
+    except ValueError:
+        return str(p)
 
 
 def reproduce(cfg: ReproduceConfig, out: str | Path, opts: SweepOptions | None = None, *,
@@ -277,26 +355,32 @@ def reproduce(cfg: ReproduceConfig, out: str | Path, opts: SweepOptions | None =
     timings: dict[str, float] = {}
     if dataset is None:
         if database is None:
-            simcfg = from_dict(SimConfig, {**cfg.sim, "scale": cfg.scale}, "reproduce.sim")
+            simcfg = cfg.sim_config()
             database, timings["database_s"] = _stage(
                 out, "database", {"sim": to_dict(simcfg), "seed": cfg.seed}, out / "database.h5",
                 lambda: run_simulation(simcfg, cfg.seed, out / "database.h5", workers=opts.n_workers), say)
-        dcfg = from_dict(DatasetConfig, dict(cfg.dataset), "reproduce.dataset")
+        dcfg = cfg.dataset_config()
         db = Path(database)
         if not db.exists():
             raise DataError("database not found", db)
         dataset, timings["dataset_s"] = _stage(
-            out, "dataset", {"dataset": to_dict(dcfg), "seed": cfg.seed, "db": file_sha256(db)}, out / "dataset.h5",
-            lambda: build_dataset(db, out / "dataset.h5", dcfg, seed=cfg.seed), say)
+            out, "dataset", {"dataset": to_dict(dcfg), "seed": cfg.seed, "db": content_sha256(db)},
+            out / "dataset.h5", lambda: build_dataset(db, out / "dataset.h5", dcfg, seed=cfg.seed), say)
+    if "position" in cfg.experiments:  # a given dataset may have another rate than the config's
+        try:
+            check_windows(cfg.experiment.windows, Dataset.open(dataset).rate_hz, "experiment.windows", "the dataset's")
+        except ConfigError as e:
+            raise ConfigError(str(e), dataset) from None
     results = report.Results(config=to_dict(cfg), seed=cfg.seed)
-    results.extra["inputs"] = {"database": None if database is None else str(database), "dataset": str(dataset)}
+    results.extra["inputs"] = {"database": _recorded_path(database, out), "dataset": _recorded_path(dataset, out)}
+    results.extra["training_budget"] = ex.training_budget(cfg.experiment)
+    results.timings["stages_s"] = timings
     cache = out / "cache"
     with session(opts, say):  # one cluster for all experiments
         for name in [e for e in ex.EXPERIMENT_NAMES if e in cfg.experiments]:
             t0 = time.perf_counter()
             run_experiment(name, dataset, cfg.experiment, cache, opts, results, paper, database)
             timings[f"{name}_s"] = round(time.perf_counter() - t0, 3)
-            results.extra["timings_s"] = timings
             # partial outputs after every experiment: an interrupted run still leaves a report
             _finish(results, paper, out, cfg, time.perf_counter() - t_start)
     return _finish(results, paper, out, cfg, time.perf_counter() - t_start)
@@ -304,11 +388,12 @@ def reproduce(cfg: ReproduceConfig, out: str | Path, opts: SweepOptions | None =
 
 def _finish(results: report.Results, paper: Mapping, out: Path, cfg: ReproduceConfig, wall: float) -> dict:
     figs = write_figures(results, out)
-    t = results.extra.get("timings_s", {})
+    t = results.timings.get("stages_s", {})
     header = (f"Scale **{cfg.scale}**, seeds {cfg.experiment.seeds}, trainer `{cfg.experiment.trainer}` "
-              f"{json.dumps(cfg.experiment.trainer_config)}; wall time {wall:.0f} s "
-              f"({', '.join(f'{k[:-2]} {v:.0f} s' for k, v in t.items())}). Our values are mean ± sd over seeds "
-              f"(sd omitted with one seed), next to the paper's and the difference (ours − paper). "
+              f"{json.dumps(cfg.experiment.trainer_config)}. {ex.budget_text(cfg.experiment)} "
+              f"Wall time {wall:.0f} s ({', '.join(f'{k[:-2]} {v:.0f} s' for k, v in t.items())}; in "
+              f"`results.json` under `timings`, the only machine-dependent part). Our values are mean ± sd over "
+              f"seeds (sd omitted with one seed), next to the paper's and the difference (ours − paper). "
               f"Numbers in `results.json`.")
     report.write_markdown(out / "report.md", build_report(results, paper, figs, header))
     return write_results(results, out, wall)

@@ -1,13 +1,21 @@
 """Sweep runner: many ``(function, config) -> JSON result`` tasks on Dask, cached on disk.
 
 A *task* is an importable function (``"package.module:function"`` or the function
-object) and a JSON-able config dict; the function is called as ``fn(config)`` and
-returns a JSON-able dict. Each task is identified by
-``provenance.config_hash({"fn": path, "config": config})`` and its result is stored
-as ``<cache_dir>/<hash>.json`` (atomic write), so a re-run, or a sweep interrupted
-half-way, computes only the tasks without a cache file. The cache key is the
-function path and config only: after changing the code behind a task, run with
-``fresh=True`` (or delete the cache folder).
+object), a JSON-able config dict and optional ``inputs`` (where its input files are);
+the function is called as ``fn({**config, **inputs})`` and returns a JSON-able dict.
+Each task is identified by ``provenance.config_hash({"fn": path, "config": config})``
+-- ``inputs`` are not part of it: the config names input files by their content
+(:func:`content_sha256`), so a folder copied or moved elsewhere keeps its cache -- and
+its result is stored as ``<cache_dir>/<hash>.json`` (atomic write), so a re-run, or a
+sweep interrupted half-way, computes only the tasks without a valid cache file. Cache
+entries are checked on read (format, key, function, config, result); a damaged one is
+recomputed and overwritten. The cache key is the function path and config only: after
+changing the code behind a task, run with ``fresh=True`` (or delete the cache folder).
+
+Timings: a task result's optional ``"timings"`` dict, the task's wall time and its
+worker are kept apart from the result (the cache entry's ``timings``; the ``timings=``
+record of :func:`run_sweep`), so the results a sweep returns hold no timing and a
+resumed sweep returns exactly what a clean one does.
 
 Execution
 ---------
@@ -33,6 +41,7 @@ Tasks that still fail are reported together at the end in one
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import importlib
 import json
 import os
@@ -41,15 +50,16 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 from margnet.core.config import json_plain
-from margnet.core.errors import ConfigError, MargnetError
+from margnet.core.errors import ConfigError, DataError, MargnetError
 from margnet.core.progress import console, progress
 from margnet.core.provenance import code_version, config_hash, write_json_atomic
 
-CACHE_FORMAT = "margnet-sweep-task/1"
+CACHE_FORMAT = "margnet-sweep-task/2"
 #: Environment of every worker process: one BLAS / OpenMP / numba thread (no oversubscription).
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
@@ -99,11 +109,16 @@ class Task:
         JSON-able arguments; with ``fn`` it defines the task's identity (hash).
     label : str
         Shown in progress and error messages (defaults to the hash).
+    inputs : dict
+        Extra arguments that locate the task's inputs (file paths): passed to ``fn`` with
+        ``config`` but not hashed nor cached, so ``config`` must identify those inputs by
+        content (e.g. ``dataset_sha256``).
     """
 
     fn: str | Callable
     config: dict
     label: str = ""
+    inputs: dict = field(default_factory=dict)
     key: str = field(init=False)
 
     def __post_init__(self):
@@ -112,9 +127,36 @@ class Task:
         except (TypeError, ValueError) as e:
             raise ConfigError(f"task config is not JSON-able: {e}") from None
         self.config = canon
+        clash = sorted(set(self.inputs) & set(canon))
+        if clash:
+            raise ConfigError(f"task inputs and config share the key {clash[0]!r}")
         self.key = config_hash({"fn": fn_path(self.fn), "config": canon})
         if not self.label:
             self.label = self.key
+
+    @property
+    def arguments(self) -> dict:
+        """What ``fn`` is called with: the config and the inputs."""
+        return {**self.config, **self.inputs}
+
+
+def content_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (remembered per path, size and mtime within a process)."""
+    p = Path(path).resolve()
+    try:
+        st = p.stat()
+    except OSError as e:
+        raise DataError(f"cannot read input: {e.strerror}", p) from None
+    return _sha256(str(p), st.st_size, st.st_mtime_ns)
+
+
+@lru_cache(maxsize=256)
+def _sha256(path: str, _size: int, _mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def _json_ready(obj):
@@ -133,7 +175,11 @@ def _limit_threads() -> None:
 
 
 def execute(fn: str | Callable, config: dict, limit_threads: bool = True) -> dict:
-    """Run one task; returns ``{"result", "wall_s", "worker"}`` (runs on the worker)."""
+    """Run one task; returns ``{"result", "timings"}`` (runs on the worker).
+
+    ``timings`` holds ``wall_s``, ``worker`` and whatever the result's own ``"timings"``
+    dict held (taken out of the result).
+    """
     func = resolve(fn) if isinstance(fn, str) else fn
     if limit_threads:
         _limit_threads()
@@ -142,35 +188,54 @@ def execute(fn: str | Callable, config: dict, limit_threads: bool = True) -> dic
     wall = time.perf_counter() - t0
     if not isinstance(result, dict):
         raise TypeError(f"task function {fn_path(fn)} returned {type(result).__name__}, expected a dict")
-    return {"result": _json_ready(result), "wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    result = dict(result)
+    own = result.pop("timings", None) or {}
+    timings = {"wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}", **own}
+    return {"result": _json_ready(result), "timings": _json_ready(timings)}
 
 
 class Cache:
-    """Folder of ``<hash>.json`` task results (atomic writes; corrupt or foreign files are ignored)."""
+    """Folder of ``<hash>.json`` task results (atomic writes; damaged or foreign files are recomputed)."""
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
+        self.damaged = 0  # entries found but unusable since this Cache was made
 
     def path(self, task: Task) -> Path:
         return self.folder / f"{task.key}.json"
 
-    def load(self, task: Task) -> dict | None:
-        """The cached result of ``task``, or None (missing, unreadable or for another task)."""
+    def entry(self, task: Task) -> dict | None:
+        """The cache entry of ``task`` (``result``, ``timings``), or None when missing or damaged.
+
+        Damaged = unreadable, not JSON, another format, or a key / function / config that
+        is not this task's, or a result that is not a table; it is counted in ``damaged``
+        and recomputed (the new result overwrites it).
+        """
         p = self.path(task)
         try:
             doc = json.loads(p.read_text())
+        except FileNotFoundError:
+            return None
         except (OSError, ValueError):
+            self.damaged += 1
             return None
         if (not isinstance(doc, dict) or doc.get("format") != CACHE_FORMAT or doc.get("key") != task.key
-                or doc.get("fn") != fn_path(task.fn) or doc.get("config") != task.config):
+                or doc.get("fn") != fn_path(task.fn) or doc.get("config") != task.config
+                or not isinstance(doc.get("result"), dict) or not isinstance(doc.get("timings", {}), dict)):
+            self.damaged += 1
             return None
-        return doc.get("result")
+        return doc
+
+    def load(self, task: Task) -> dict | None:
+        """The cached result of ``task``, or None (missing, damaged or for another task)."""
+        doc = self.entry(task)
+        return None if doc is None else doc["result"]
 
     def store(self, task: Task, out: dict) -> None:
         write_json_atomic(self.path(task), {
             "format": CACHE_FORMAT, "key": task.key, "fn": fn_path(task.fn), "label": task.label,
-            "config": task.config, "result": out["result"], "wall_s": out["wall_s"], "worker": out["worker"],
+            "config": task.config, "result": out["result"], "timings": out.get("timings", {}),
             "code_version": code_version(),
         })
 
@@ -221,7 +286,8 @@ class SweepOptions:
 
 
 def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOptions | None = None,
-              description: str = "sweep", log: Callable[[str], None] | None = None) -> list[dict]:
+              description: str = "sweep", log: Callable[[str], None] | None = None,
+              timings: dict | None = None) -> list[dict]:
     """Run ``tasks`` (cached ones are skipped) and return their results in task order.
 
     Parameters
@@ -235,6 +301,9 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
         Progress-bar label.
     log : callable, optional
         Receives one-line status messages (dashboard address, counts); default: stderr.
+    timings : dict, optional
+        Filled with ``label -> {"wall_s", "worker", ..., "cached"}`` per task (from the
+        cache entry for cached tasks); the results themselves hold no timing.
 
     Raises
     ------
@@ -246,17 +315,20 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
     tasks = list(tasks)
     cache = Cache(cache_dir)
     results: dict[str, dict] = {}
+    times: dict[str, dict] = {}
     todo: dict[str, Task] = {}
     for t in tasks:
         if t.key in results or t.key in todo:
             continue
-        hit = None if opts.fresh else cache.load(t)
+        hit = None if opts.fresh else cache.entry(t)
         if hit is not None:
-            results[t.key] = hit
+            results[t.key] = hit["result"]
+            times[t.key] = {**hit.get("timings", {}), "cached": True}
         else:
             todo[t.key] = t
     n_total = len(results) + len(todo)
-    say(f"{description}: {n_total} tasks, {len(results)} cached, {len(todo)} to run "
+    damaged = f", {cache.damaged} damaged cache entries recomputed" if cache.damaged else ""
+    say(f"{description}: {n_total} tasks, {len(results)} cached, {len(todo)} to run{damaged} "
         f"({'in-process' if opts.no_dask else opts.scheduler or 'local Dask cluster'}); cache {cache.folder}")
     failures: list[tuple[Task, BaseException]] = []
     with progress(disable=not opts.progress) as bar:
@@ -265,12 +337,13 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
         def done(t: Task, out: dict) -> None:
             cache.store(t, out)
             results[t.key] = out["result"]
+            times[t.key] = {**out.get("timings", {}), "cached": False}
             bar.update(job, advance=1, info=t.label[:40])
 
         if todo and opts.no_dask:
             for t in todo.values():
                 try:
-                    done(t, execute(t.fn, t.config, limit_threads=False))
+                    done(t, execute(t.fn, t.arguments, limit_threads=False))
                 except Exception as e:  # noqa: BLE001 - reported together below
                     failures.append((t, e))
                     bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
@@ -281,6 +354,9 @@ def run_sweep(tasks: Iterable[Task], cache_dir: str | Path, options: SweepOption
         raise SweepError(f"{len(failures)} of {n_total} tasks failed; first: {t.label}: {type(e).__name__}: "
                          f"{str(e).splitlines()[0] if str(e) else ''} (finished tasks are cached in {cache.folder}; "
                          f"re-run to retry only the failed ones)")
+    if timings is not None:
+        for t in tasks:
+            timings.setdefault(t.label, times[t.key])
     return [results[t.key] for t in tasks]
 
 
@@ -353,7 +429,7 @@ def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> 
             _announce(client, opts, say)
         futures = {}
         for t in todo:
-            f = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}", retries=opts.retries, pure=False)
+            f = client.submit(execute, t.fn, t.arguments, key=f"margnet-{t.key}", retries=opts.retries, pure=False)
             futures[f] = t
         resubmits: dict[str, int] = {}
         ac = as_completed(futures)
@@ -374,7 +450,7 @@ def _run_dask(todo: Sequence[Task], opts: SweepOptions, done, say, bar, job) -> 
                     failures.append((t, RuntimeError(f"task {f.status} {k} times (workers lost?)")))
                     bar.update(job, advance=1, info=f"FAILED {t.label[:33]}")
                 else:
-                    nf = client.submit(execute, t.fn, t.config, key=f"margnet-{t.key}-r{k}",
+                    nf = client.submit(execute, t.fn, t.arguments, key=f"margnet-{t.key}-r{k}",
                                        retries=opts.retries, pure=False)
                     futures[nf] = t
                     ac.add(nf)
