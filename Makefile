@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv test test-slow demo bench lint clean
+.PHONY: venv test test-slow demo reproduce bench lint clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -24,7 +24,10 @@ test-slow: venv
 	$(BIN)/python -m pytest -q -m slow
 
 demo: venv
-	$(BIN)/margnet reproduce --scale quick --out reports/demo
+	$(BIN)/margnet demo --out reports/demo
+
+reproduce: venv
+	$(BIN)/margnet reproduce --scale quick --out reports/quick
 
 bench: venv
 	$(BIN)/python benchmarks/run_all.py

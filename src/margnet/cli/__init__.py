@@ -23,6 +23,7 @@ from margnet.core.errors import MargnetError
 
 # name -> (module, attribute, one-line help shown by `margnet --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
+    "demo": ("margnet.cli.demo", "demo", "The main job on built-in data: simulate, train, compare with the filters."),
     "simulate": ("margnet.cli.simulate", "simulate", "Maneuvers -> 6-DOF test bench -> MARG database (HDF5)."),
     "database": ("margnet.cli.simulate", "database", "Inspect a database: statistics, tracking, figures."),
     "filters": ("margnet.cli.filters", "filters", "Orientation filters (EKF, GRD, VQF): run, tune, BROAD table."),
