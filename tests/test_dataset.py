@@ -314,7 +314,7 @@ def test_end_to_end_from_the_simulator(tmp_path):
     summary = build_dataset(db, out, seed=1)
     ds = Dataset.open(out)
     assert summary["samples"] == {"train": 400, "validation": 200, "test": 200}
-    assert ds.tokens == list(ch.TOKENS)  # every channel of the grammar is there
+    assert ds.tokens == list(ch.LEGACY)  # every paper channel is there (6-axis ones only when asked for)
     X, Y, seg = ds.arrays("AccGyrMagGRDeIMUf", "all")
     assert X.shape == (800, 16) and np.isfinite(X).all() and np.isfinite(Y).all()
     for name in ds.names:

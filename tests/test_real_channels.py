@@ -11,6 +11,7 @@ from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import quat_angle
 from margnet.core.records import MargRecord
 from margnet.dataset import DatasetConfig
+from margnet.features import channels as ch
 from margnet.features.compute import process_scenario, record_channels, resampler
 from test_dataset import analytic_scenario
 
@@ -79,7 +80,8 @@ def test_missing_magnetometer_and_bad_records(rng):
     imu_only = MargRecord(t_s=m.t_s, acc_mps2=m.acc_mps2, gyr_rads=m.gyr_rads, mag_uT=None, rate_hz=m.rate_hz)
     out = record_channels(imu_only, DatasetConfig(), tokens=["Acc", "Gyr", "IMUf"], path="x.h5")
     assert set(out) == {"t_s", "Acc", "Gyr", "IMUf"}
-    assert set(record_channels(imu_only, DatasetConfig())) == {"t_s", "Acc", "Gyr", "IMUf"}
+    # no token list: the 6-axis variants of the filters (no magnetometer)
+    assert set(record_channels(imu_only, DatasetConfig())) == {"t_s", "Acc", "Gyr", "IMUf", *ch.SIX_AXIS}
     with pytest.raises(DataError, match=r"x\.h5: missing channel 'mag': GRDa needs a magnetometer"):
         record_channels(imu_only, DatasetConfig(), tokens=["Acc", "GRDa"], path="x.h5")
     with pytest.raises(DataError, match="ANGe / ANGq need the true orientation"):

@@ -109,7 +109,7 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
             f.attrs["raw_rate_hz"] = raw_rate
             f.attrs["group_delay_s"] = group_delay_s(factor, raw_rate, cfg.antialias, cfg.butter_order,
                                                      cfg.butter_cutoff)
-            put_json_attr(f, "columns", {t: list(c) for t, c in ch.TOKENS.items()})
+            put_json_attr(f, "columns", ch.columns_attr(f + x for f in cfg.filters for x in "eqa"))
             root = f.create_group("scenarios")
             lengths = []
             for i, name in enumerate(names):

@@ -6,6 +6,9 @@ A spec is a concatenation of channel *tokens* in any order, each at most once::
     EKFe GRDe VQFe ANGe    Euler angles [roll, pitch, yaw] (rad) of a filter / of the truth
     EKFq GRDq VQFq ANGq    quaternions [w, x, y, z] (w >= 0) of a filter / of the truth
     EKFa GRDa VQFa         external acceleration of a filter, world ENU (eq. 7, m/s^2)
+    EKF6e GRD6e VQF6e      the same three of the magnetometer-free 6-axis filters (EKF6, GRD6,
+    EKF6q GRD6q VQF6q      VQF6): no magnetic heading, their yaw is set by an initial heading
+    EKF6a GRD6a VQF6a      (:func:`margnet.features.compute.align_heading`; the truth's where there is one)
     IMUf                   the four features of Table 5 (:mod:`margnet.features.imuf`)
     Baro                   barometric altitude (m), where the record has a barometer
 
@@ -41,7 +44,22 @@ TOKENS: dict[str, tuple[str, ...]] = {
     "VQFq": ("VqfQW", "VqfQX", "VqfQY", "VqfQZ"),
     "VQFa": ("VqfAX", "VqfAY", "VqfAZ"),
     "Baro": ("BaroZ",),
+    # magnetometer-free (6-axis) filters; after the paper's tokens, so stored layouts keep their order
+    "EKF6e": ("Ekf6X", "Ekf6Y", "Ekf6Z"),
+    "EKF6q": ("Ekf6QW", "Ekf6QX", "Ekf6QY", "Ekf6QZ"),
+    "EKF6a": ("Ekf6AX", "Ekf6AY", "Ekf6AZ"),
+    "GRD6e": ("Grd6X", "Grd6Y", "Grd6Z"),
+    "GRD6q": ("Grd6QW", "Grd6QX", "Grd6QY", "Grd6QZ"),
+    "GRD6a": ("Grd6AX", "Grd6AY", "Grd6AZ"),
+    "VQF6e": ("Vqf6X", "Vqf6Y", "Vqf6Z"),
+    "VQF6q": ("Vqf6QW", "Vqf6QX", "Vqf6QY", "Vqf6QZ"),
+    "VQF6a": ("Vqf6AX", "Vqf6AY", "Vqf6AZ"),
 }
+
+#: Tokens of the 6-axis (magnetometer-free) filters.
+SIX_AXIS: tuple[str, ...] = tuple(t for t in TOKENS if t[:4] in ("EKF6", "GRD6", "VQF6"))
+#: Tokens every dataset file lists in its ``columns`` attribute (the paper's; 6-axis ones only where stored).
+LEGACY: tuple[str, ...] = tuple(t for t in TOKENS if t not in SIX_AXIS)
 
 #: Units of each token's columns (SI, as stored; see docs/dataset.md for GYRmag).
 UNITS: dict[str, str] = {
@@ -51,6 +69,7 @@ UNITS: dict[str, str] = {
     "EKFa": "m/s2", "GRDa": "m/s2", "VQFa": "m/s2",
     "IMUf": "m/s2,rad/s,m/s2,m/s3",
     "Baro": "m",
+    **{t: ("rad" if t.endswith("e") else "1" if t.endswith("q") else "m/s2") for t in SIX_AXIS},
 }
 
 #: Column name -> (token, component index); every column name is unique across tokens.
@@ -60,6 +79,34 @@ COLUMN_INDEX: dict[str, tuple[str, int]] = {
 assert len(COLUMN_INDEX) == sum(len(c) for c in TOKENS.values()), "column names must be unique"
 
 _VALID = " ".join(TOKENS)
+
+
+def filter_of(token: str) -> str | None:
+    """The orientation filter behind a channel token: ``"GRDa" -> "GRD"``, ``"VQF6q" -> "VQF6"``; else None."""
+    if token[:-1] in ("EKF", "GRD", "VQF", "EKF6", "GRD6", "VQF6") and token[-1] in "eqa":
+        return token[:-1]
+    return None
+
+
+def needs_mag(token: str) -> bool:
+    """True for the tokens that need a magnetometer: ``Mag`` and the 9-axis filters' channels."""
+    f = filter_of(token)
+    return token == "Mag" or (f is not None and not f.endswith("6"))
+
+
+def quat_token(token: str) -> str:
+    """The quaternion token of a filter channel: ``"GRD6a" -> "GRD6q"`` (what bias handling rotates with)."""
+    f = filter_of(token)
+    if f is None:
+        raise ConfigError(f"{token!r} is not a filter channel (EKFa, GRD6a, ...)")
+    return f + "q"
+
+
+def columns_attr(tokens) -> dict[str, list[str]]:
+    """The ``columns`` attribute of a dataset file holding ``tokens``: the paper's tokens, plus the
+    6-axis ones it stores (so a file without them keeps its bytes)."""
+    have = set(tokens)
+    return {t: list(c) for t, c in TOKENS.items() if t in LEGACY or t in have}
 
 
 class ChannelError(ConfigError):

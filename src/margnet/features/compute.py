@@ -9,7 +9,9 @@ simulated database:
    target share one filter and one delay; ground-truth position, velocity and orientation
    are sampled at the output instants;
 2. the orientation filters (EKF, GRD, VQF) on the resampled sensors at the NN rate
-   -> ``EKFe/EKFq/EKFa``, ...; ``ANGe/ANGq`` are the truth;
+   -> ``EKFe/EKFq/EKFa``, ...; ``ANGe/ANGq`` are the truth; the magnetometer-free variants
+   (EKF6, GRD6, VQF6 -> ``EKF6e/EKF6q/EKF6a``, ...) where asked for (``filters``) or where a
+   record has no magnetometer, their heading set from an initial state (:func:`align_heading`);
 3. IMUf from the resampled accelerometer and gyroscope (:func:`margnet.features.imuf.imuf`).
 
 :func:`process_scenario` does this for a database scenario (integer decimation),
@@ -28,14 +30,17 @@ import numpy as np
 from scipy.signal import resample_poly
 
 from margnet.core.errors import ConfigError, DataError, check_finite
-from margnet.core.frames import quat_canonical, quat_to_euler
+from margnet.core.frames import quat_canonical, quat_from_euler, quat_mul, quat_to_euler, quat_to_matrix
 from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.features import channels as ch
 from margnet.features.imuf import block_end_indices, decimate, decimation_factor, imuf
 from margnet.filters import FilterConfig, run_filter
 
-#: Filters whose outputs become the ``<NAME>e``, ``<NAME>q``, ``<NAME>a`` channels.
+#: Filters whose outputs become the ``<NAME>e``, ``<NAME>q``, ``<NAME>a`` channels by default (the paper's).
 FILTERS = ("EKF", "GRD", "VQF")
+#: The magnetometer-free variants (``EKF6e``, ... channels): stored only where asked for or without a magnetometer.
+FILTERS_6 = ("EKF6", "GRD6", "VQF6")
+ALL_FILTERS = FILTERS + FILTERS_6
 
 
 @dataclass
@@ -57,7 +62,8 @@ class ChannelConfig:
     imuf_window : int
         IMUf moving-average length, samples (paper: 20, i.e. 200 ms at 100 Hz).
     filters : list of str
-        Orientation filters to run, distinct names from :data:`FILTERS`.
+        Orientation filters to run, distinct names from :data:`ALL_FILTERS` (default the paper's
+        three; add ``EKF6``, ``GRD6``, ``VQF6`` for the magnetometer-free channels).
     filter_config : FilterConfig
         Their settings (TOML tables ``[filter_config.ekf|grd|vqf]``).
     """
@@ -72,9 +78,9 @@ class ChannelConfig:
     filter_config: FilterConfig = field(default_factory=FilterConfig)  # [filter_config.ekf|grd|vqf]
 
     def __post_init__(self):
-        bad = [f for f in self.filters if f not in FILTERS]
+        bad = [f for f in self.filters if f not in ALL_FILTERS]
         if bad or len(set(self.filters)) != len(self.filters):
-            raise ValueError(f"filters must be distinct names from {', '.join(FILTERS)}, got {self.filters}")
+            raise ValueError(f"filters must be distinct names from {', '.join(ALL_FILTERS)}, got {self.filters}")
         if self.imuf_window < 1:
             raise ValueError(f"imuf_window must be >= 1, got {self.imuf_window}")
 
@@ -248,6 +254,32 @@ def _check_time(t: np.ndarray, rate_hz: float, where: str, path) -> None:
                         f"{rate_hz:g} Hz (gap or wrong rate)", path)
 
 
+def align_heading(chans: dict[str, np.ndarray], yaw_rad: float = 0.0, index: int = 0) -> dict[str, np.ndarray]:
+    """Give the 6-axis filters' channels (``EKF6q/e/a``, ...) in ``chans`` the heading ``yaw_rad`` at sample ``index``.
+
+    A filter without a magnetometer has no heading of its own (EKF6 / GRD6 start at yaw 0, VQF6 at
+    an arbitrary one), and its dynamics do not depend on it, so turning its whole output about the
+    world's up axis by ``d = yaw_rad - yaw(q[index])`` is the same as starting it with that heading:
+    ``q <- q_z(d) q``, Euler angles recomputed, ``a <- R_z(d) a``. This is how an initial state (the
+    truth's attitude at a window's start, a known take-off heading) enters; in place, also returned.
+    """
+    for f in FILTERS_6:
+        q = chans.get(f"{f}q")
+        if q is None:
+            continue
+        if not 0 <= index < q.shape[0]:
+            raise DataError(f"heading index {index} is outside the {q.shape[0]} samples")
+        d = float(yaw_rad) - float(quat_to_euler(q[index:index + 1])[0, 2])
+        qz = quat_from_euler(np.array([[0.0, 0.0, d]]))[0]
+        q2 = quat_canonical(quat_mul(np.broadcast_to(qz, q.shape), q))
+        chans[f"{f}q"] = q2
+        if f"{f}e" in chans:
+            chans[f"{f}e"] = quat_to_euler(q2)
+        if f"{f}a" in chans:
+            chans[f"{f}a"] = np.asarray(chans[f"{f}a"], dtype=np.float64) @ quat_to_matrix(qz).T
+    return chans
+
+
 def _sensor_channels(rs: Resampler, t: np.ndarray, acc, gyr, mag, cfg: ChannelConfig, filters, source: str,
                      baro=None):
     """``t_s``, ``Acc``, ``Gyr``, ``Mag`` / ``Baro`` (when given), ``IMUf`` and the filters' channels at the NN rate."""
@@ -303,9 +335,16 @@ def _finish(out: dict[str, np.ndarray], m: int, where: str, path) -> dict[str, n
 
 
 def needed_filters(tokens) -> list[str]:
-    """Filters (of :data:`FILTERS`) whose channels appear among ``tokens``, in :data:`FILTERS` order."""
+    """Filters (of :data:`ALL_FILTERS`) whose channels appear among ``tokens``, in :data:`ALL_FILTERS` order."""
     toks = set(tokens)
-    return [f for f in FILTERS if any(f"{f}{s}" in toks for s in "eqa")]
+    return [f for f in ALL_FILTERS if any(f"{f}{s}" in toks for s in "eqa")]
+
+
+def record_filters(cfg: ChannelConfig, has_mag: bool) -> list[str]:
+    """Filters computed for a record when no token list is given: ``cfg.filters``; without a magnetometer
+    their 6-axis variants instead (``EKF`` -> ``EKF6``), in :data:`ALL_FILTERS` order."""
+    want = {f if (has_mag or f.endswith("6")) else f + "6" for f in cfg.filters}
+    return [f for f in ALL_FILTERS if f in want]
 
 
 def process_scenario(scn: Scenario, factor: int, cfg: ChannelConfig, raw_rate_hz: float,
@@ -369,11 +408,13 @@ def process_scenario(scn: Scenario, factor: int, cfg: ChannelConfig, raw_rate_hz
     out: dict[str, np.ndarray] = _sensor_channels(rs, t, mg.acc_mps2, mg.gyr_rads, mg.mag_uT, cfg, cfg.filters,
                                                   f"{scn.name} decimated by {factor}", baro)
     out.update(_truth_channels(rs, tr))
+    align_heading(out, float(out["ANGe"][0, 2]))  # 6-axis filters: the true initial heading
     return _finish(out, rs.n_out(n), where, path)
 
 
 def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: TruthRecord | None = None,
-                    tokens=None, path=None, where: str = "log") -> dict[str, np.ndarray]:
+                    tokens=None, path=None, where: str = "log", heading_rad: float | None = None,
+                    heading_index: int = 0) -> dict[str, np.ndarray]:
     """Dataset channels of any uniformly sampled record at the NN rate of ``cfg`` (real logs, BROAD).
 
     The same steps as :func:`process_scenario` (anti-alias rate change of every sensor channel and
@@ -390,7 +431,11 @@ def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: T
         Ground truth at the raw instants -> ``target``, ``pos_m``, ``vel_mps``, ``quat_wxyz``, ``ANG*``.
     tokens : iterable of str, optional
         Channel tokens wanted (e.g. ``channels.parse(model.spec)``); None: every token the record allows
-        (the filters listed in ``cfg.filters``, all of them only with a magnetometer).
+        (the filters listed in ``cfg.filters``; without a magnetometer their 6-axis variants,
+        :func:`record_filters`).
+    heading_rad, heading_index : float, int
+        Initial heading of the 6-axis filters' channels (:func:`align_heading`): their yaw at NN-rate
+        sample ``heading_index``. None: the truth's yaw there when ``truth`` is given, else 0.
 
     Returns
     -------
@@ -417,7 +462,7 @@ def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: T
             raise DataError(f"{where}: {k} has shape {np.shape(v)}, expected ({n}, 3)", path)
         check_finite(f"{where} {k}", v, path)
     if tokens is None:
-        filters = list(cfg.filters) if marg.mag_uT is not None else []
+        filters = record_filters(cfg, marg.mag_uT is not None)
     else:
         tokens = list(tokens)
         bad = [x for x in tokens if x not in ch.TOKENS]
@@ -425,7 +470,7 @@ def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: T
             raise ConfigError(f"unknown channel token {bad[0]!r} (valid: {' '.join(ch.TOKENS)})")
         filters = needed_filters(tokens)
         if marg.mag_uT is None:
-            need = [x for x in tokens if x == "Mag" or x[:3] in filters]
+            need = [x for x in tokens if ch.needs_mag(x)]
             if need:
                 raise DataError(f"missing channel 'mag': {need[0]} needs a magnetometer, the log has none", path)
         if truth is None and any(x.startswith("ANG") for x in tokens):
@@ -448,4 +493,8 @@ def record_channels(marg: MargRecord, cfg: ChannelConfig | None = None, truth: T
             check_finite(f"{where} truth {k}", a, path)
         check_finite(f"{where} truth quat", truth.quat_wxyz, path)
         out.update(_truth_channels(rs, truth))
+    if any(f in filters for f in FILTERS_6):
+        if heading_rad is None:
+            heading_rad = float(out["ANGe"][heading_index, 2]) if truth is not None else 0.0
+        align_heading(out, heading_rad, heading_index)
     return _finish(out, rs.n_out(n), where, path)
