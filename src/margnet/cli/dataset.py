@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from margnet.cli.common import OutputFile, json_option, progress
+from margnet.core.errors import ConfigError
 
 
 @click.command("channels")
@@ -13,7 +14,8 @@ def channels(spec: str):
     """Parse a channel SPEC (e.g. AccGyrMagGRDeIMUf, AccGyrMagGRDeIMUf-MX) into columns.
 
     Prints one column name per line and, last, ``dim N``.
-    Tokens: Acc Gyr Mag EKFe EKFq GRDe GRDq EKFa GRDa ANGe ANGq IMUf VQFe VQFq VQFa;
+    Tokens: Acc Gyr Mag EKFe EKFq GRDe GRDq EKFa GRDa ANGe ANGq IMUf VQFe VQFq VQFa Baro, and the
+    magnetometer-free EKF6e EKF6q EKF6a GRD6e GRD6q GRD6a VQF6e VQF6q VQF6a;
     a ``-COLUMN`` suffix leaves that column out (channel-skip test).
     """
     from margnet.features.channels import columns
@@ -26,7 +28,7 @@ def channels(spec: str):
 
 @click.group("dataset")
 def dataset():
-    """Build the NN dataset from a database: downsample, filters, features, splits."""
+    """Build the NN dataset from a database (build) or from real flights with truth (from-logs); info."""
 
 
 @dataset.command("build")
@@ -38,7 +40,8 @@ def dataset():
 @click.option("--antialias", type=click.Choice(["block", "butter"]), default=None,
               help="Anti-alias filter: block mean (default) or causal Butterworth.")
 @click.option("--filters", "filters", default=None,
-              help="Comma-separated orientation filters to run (default EKF,GRD,VQF; 'none' for none).")
+              help="Comma-separated orientation filters to run (default EKF,GRD,VQF; 'none' for none); "
+                   "add EKF6,GRD6,VQF6 for the magnetometer-free channels (EKF6e/q/a, ...).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="DatasetConfig as TOML/JSON (flags override it).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the scenario order for the splits.")
@@ -49,7 +52,6 @@ def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, j
     import dataclasses
 
     from margnet.core.config import load_config
-    from margnet.core.errors import ConfigError
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import DatasetConfig, build_dataset
 
@@ -83,6 +85,74 @@ def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, j
                + f", {summary['wall_s']:.1f} s")
     if json_path:
         write_json_atomic(json_path, summary)
+
+
+@dataset.command("from-logs")
+@click.argument("sources", metavar="SOURCE...", nargs=-1, required=True, type=click.Path(exists=False))
+@click.option("--out", "out", type=OutputFile(), required=True, help="Dataset file to write (HDF5).")
+@click.option("--mapping", type=click.Path(dir_okay=False), default=None,
+              help="Mapping file (TOML/JSON) of the logs' columns and units, with a [truth] table for their truth "
+                   "(not needed for the quadrotor layout or HDF5 logs with gt_p/gt_q).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="FlightsetConfig (TOML/JSON, top level or a [flights] table: flights, test_flights, "
+                   "validation_flights, min_segment_s, [dataset], [gnss], [optical]).")
+@click.option("--rate", "rate_hz", type=float, default=None, help="NN rate in Hz (default 100, or the config's).")
+@click.option("--filters", "filters", default=None,
+              help="Comma-separated orientation filters (default all six, EKF,GRD,VQF,EKF6,GRD6,VQF6; the 9-axis "
+                   "ones run only where a flight has a magnetometer).")
+@click.option("--test", "test_flights", default=None, help="Comma-separated held-out test flights (names or numbers).")
+@click.option("--validation", "val_flights", default=None, help="Comma-separated validation flights.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the flight split (when not named).")
+@json_option
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def from_logs(sources, out, mapping, config_path, rate_hz, filters, test_flights, val_flights, seed, json_path,
+              quiet):
+    """A dataset (margnet-dataset/1, for `margnet train`) from real recordings with ground truth.
+
+    A SOURCE is a folder of flights in the layout of ../shared/data/quadrotor/horizontal
+    (path_*/IMU_1.csv + GT.csv) or one such flight, a log with truth (HDF5 ts/acc/gyr[/mag] plus
+    gt_p, gt_q [, gt_v, gt_acc, gt_ts]; other layouts via --mapping) or a folder of such logs, or a
+    BROAD folder (alone). Channels as `dataset build` makes them, target = truth acceleration,
+    samples outside the truth's valid span dropped, whole flights per split (seeded, recorded),
+    clock offsets, repairs and smoothing in the file.
+    """
+    import dataclasses
+
+    from margnet.core.config import load_config
+    from margnet.core.provenance import write_json_atomic
+    from margnet.real.flightset import FlightsetConfig, build_flight_dataset
+
+    cfg = load_config(FlightsetConfig, config_path, section="flights") if config_path else FlightsetConfig()
+    dchanges = {}
+    if rate_hz is not None:
+        dchanges.update(rate_hz=rate_hz, decimation=None)
+    if filters is not None:
+        dchanges["filters"] = [] if filters.strip().lower() == "none" else [s.strip() for s in filters.split(",")]
+    changes = {}
+    if test_flights is not None:
+        changes["test_flights"] = _names(test_flights)
+    if val_flights is not None:
+        changes["validation_flights"] = _names(val_flights)
+    try:
+        if dchanges:
+            changes["dataset"] = dataclasses.replace(cfg.dataset, **dchanges)
+        cfg = dataclasses.replace(cfg, **changes)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    with progress(disable=quiet) as bar:
+        task = bar.add_task("flights", total=None, info="")
+        s = build_flight_dataset(list(sources), out, cfg, seed, mapping,
+                                 on_flight=lambda i, n, name: bar.update(task, completed=i, total=n, info=name))
+    for sp in ("train", "validation", "test"):
+        click.echo(f"{sp}: {len(s['flights'][sp])} flights, {s['samples'][sp]} samples "
+                   f"({100 * s['fractions'][sp]:.1f} %): {', '.join(s['flights'][sp])}")
+    click.echo(f"wrote {out}: {s['rate_hz']:g} Hz, {s['wall_s']:.1f} s")
+    if json_path:
+        write_json_atomic(json_path, s)
+
+
+def _names(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
 
 
 @dataset.command("info")

@@ -14,7 +14,8 @@ A mapping file (TOML/JSON) holds the :class:`~margnet.io.generic.LogMapping` key
 level and, optionally, a ``[betaflight]`` table of
 :class:`~margnet.io.betaflight.BetaflightConfig` keys and a ``[limits]`` table of
 :class:`~margnet.io.limits.PlausibilityLimits` (per-sample limits and spike mode, used for
-every kind of log).
+every kind of log), and a ``[truth]`` table of :class:`~margnet.io.truth.TruthMapping` keys (where a
+log keeps its ground truth, :mod:`margnet.io.truth`; read by :func:`load_truth_mapping`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from margnet.io.broad import read_broad
 from margnet.io.generic import LogMapping, axes_matrix, read_generic
 from margnet.io.h5 import h5_open
 from margnet.io.limits import PlausibilityLimits, resolve_limits
+from margnet.io.truth import TruthMapping
 
 _H5 = (".h5", ".hdf5", ".hdf")
 
@@ -42,6 +44,7 @@ def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
     p = Path(path)
     data = read_config_file(p, "mapping file")
     bf = data.pop("betaflight", {})
+    data.pop("truth", None)  # ground truth of the log: load_truth_mapping
     try:
         lm, bc = from_dict(LogMapping, data, "mapping"), from_dict(BetaflightConfig, bf, "mapping.betaflight")
         specs = [("axes", lm.axes), ("betaflight.axes", bc.axes)]
@@ -51,6 +54,16 @@ def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
     except (ConfigError, DataError) as e:
         raise ConfigError(str(e), p) from None
     return lm, bc
+
+
+def load_truth_mapping(path) -> TruthMapping:
+    """The ``[truth]`` table of a mapping file (:class:`margnet.io.truth.TruthMapping`; defaults without one)."""
+    p = Path(path)
+    data = read_config_file(p, "mapping file").get("truth", {})
+    try:
+        return from_dict(TruthMapping, data, "mapping.truth")
+    except ConfigError as e:
+        raise ConfigError(str(e), p) from None
 
 
 def log_kind(path) -> str:

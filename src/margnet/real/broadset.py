@@ -39,7 +39,7 @@ from margnet.core.frames import quat_to_euler
 from margnet.core.provenance import code_version
 from margnet.dataset import FORMAT, SPLITS, DatasetConfig, assign_splits, file_sha256
 from margnet.features import channels as ch
-from margnet.features.compute import record_channels, resampler
+from margnet.features.compute import align_heading, record_channels, resampler
 from margnet.io.broad import BroadTrial, list_broad_trials, read_broad
 from margnet.io.h5 import h5_create, put, put_json_attr
 from margnet.real.optical import OpticalConfig, optical_truth
@@ -122,6 +122,10 @@ def broad_scenario(trial: BroadTrial, cfg: BroadDatasetConfig | None = None, tok
     out["valid"] = tr["valid"]
     out["quat_valid"] = tr["quat_valid"]
     out["movement"] = rs.sample(trial.movement.astype(np.float64)) > 0.5
+    ok = tr["valid"] & tr["quat_valid"]
+    if ok.any():  # 6-axis channels: the optical heading where the truth is first valid (the initial state)
+        k0 = int(np.argmax(ok))
+        align_heading(out, float(out["ANGe"][k0, 2]), k0)
     out["meta"] = {**tr["meta"], "resample": rs.describe(), "trial": trial.name, "kind": trial_kind(trial.name)}
     return out
 
@@ -215,7 +219,7 @@ def build_broad_dataset(data_dir: str | Path, out_path: str | Path, cfg: BroadDa
         fh.attrs["raw_rate_hz"] = float(raw)
         fh.attrs["group_delay_s"] = 0.0
         put_json_attr(fh, "resample", desc)
-        put_json_attr(fh, "columns", {t: list(c) for t, c in ch.TOKENS.items()})
+        put_json_attr(fh, "columns", ch.columns_attr(f + x for f in cfg.dataset.filters for x in "eqa"))
         put_json_attr(fh, "trial_splits", tsplits)
         sg = fh.create_group("splits")
         samples = {}

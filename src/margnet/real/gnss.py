@@ -21,13 +21,14 @@ Pipeline (for :mod:`margnet.io.quadrotor` flights; any ``GnssTruth`` works):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.signal import butter, sosfiltfilt
 
 from margnet.core.errors import ConfigError, DataError
+from margnet.core.frames import quat_to_euler
 
 
 @dataclass
@@ -79,7 +80,10 @@ class FlightTruth:
         Truth time = IMU time + ``offset_s``.
     offset_r : float
         Peak attitude correlation of the clock alignment (NaN when the offset was given).
-    cutoff_hz : float
+    cutoff_hz : float or None
+        Band of the truth acceleration (Hz); None when the log gave its own acceleration.
+    meta : dict
+        How it was made: clock offset source, smoothing, truth samples, gaps (provenance).
     """
 
     pos_m: np.ndarray
@@ -89,7 +93,8 @@ class FlightTruth:
     valid: np.ndarray
     offset_s: float
     offset_r: float
-    cutoff_hz: float
+    cutoff_hz: float | None
+    meta: dict = field(default_factory=dict)
 
 
 def clock_offset(t_imu, imu_roll_pitch_deg, t_truth, truth_roll_pitch_frd_deg,
@@ -135,7 +140,7 @@ def clock_offset(t_imu, imu_roll_pitch_deg, t_truth, truth_roll_pitch_frd_deg,
     return lag, float(r[k])
 
 
-def _slerp_quats(t_src, q_src, t_out) -> np.ndarray:
+def interp_quats(t_src, q_src, t_out) -> np.ndarray:
     """Sign-continuous linear interpolation of quaternions, renormalised (10-Hz attitude is smooth)."""
     q = np.asarray(q_src, dtype=np.float64).copy()
     flip = np.concatenate([[1.0], np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)])
@@ -169,17 +174,39 @@ def flight_truth(marg, truth, cfg: GnssConfig | None = None) -> FlightTruth:
         offset, r = clock_offset(t, np.asarray(imu_eul)[:, :2], tt, truth.euler_frd_deg[:, :2], cfg.max_lag_s)
     else:
         offset, r = float(cfg.offset_s), float("nan")
-    h = float(np.median(np.diff(tt)))
-    lam = (1.0 / (2.0 * np.pi * cfg.cutoff_hz)) ** 4 / h
-    tq = np.clip(t + offset, tt[0], tt[-1])
-    pos, vel, acc = (np.empty((t.size, 3)) for _ in range(3))
-    for j in range(3):
-        sp = make_smoothing_spline(tt, truth.pos_m[:, j], lam=lam)
-        pos[:, j], vel[:, j], acc[:, j] = sp(tq), sp.derivative(1)(tq), sp.derivative(2)(tq)
+    pos, vel, acc = spline_truth(t + offset, tt, truth.pos_m, cfg.cutoff_hz)
     valid = (t + offset >= tt[0] + cfg.margin_s) & (t + offset <= tt[-1] - cfg.margin_s)
-    quat = _slerp_quats(tt, truth.quat_wxyz, tq)
+    quat = interp_quats(tt, truth.quat_wxyz, np.clip(t + offset, tt[0], tt[-1]))
+    meta = {"offset_from": "given" if cfg.offset_s is not None else "roll/pitch correlation",
+            "smoothing": smoothing_info(cfg, float(np.median(np.diff(tt)))), "truth_samples": int(tt.size)}
     return FlightTruth(pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=quat, valid=valid, offset_s=offset,
-                       offset_r=r, cutoff_hz=cfg.cutoff_hz)
+                       offset_r=r, cutoff_hz=cfg.cutoff_hz, meta=meta)
+
+
+def smoothing_info(cfg: GnssConfig, step_s: float) -> dict:
+    """Provenance of the smoothing-spline truth (method, -6 dB cutoff, penalty, end margin)."""
+    return {"method": "cubic smoothing spline per ENU axis (scipy make_smoothing_spline)",
+            "cutoff_hz": cfg.cutoff_hz, "lam": spline_lambda(cfg.cutoff_hz, step_s), "margin_s": cfg.margin_s,
+            "acc": "second derivative", "vel": "first derivative"}
+
+
+def spline_lambda(cutoff_hz: float, step_s: float) -> float:
+    """Penalty of :func:`scipy.interpolate.make_smoothing_spline` with its -6 dB point at ``cutoff_hz``."""
+    return (1.0 / (2.0 * np.pi * cutoff_hz)) ** 4 / step_s
+
+
+def spline_truth(t_query, t_truth, pos_m, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity, acceleration (N, 3) at ``t_query`` (clipped to the truth span) of a cubic
+    smoothing spline per axis through ``pos_m`` (M, 3) at ``t_truth`` (-6 dB at ``cutoff_hz``)."""
+    tt = np.asarray(t_truth, dtype=np.float64)
+    p = np.asarray(pos_m, dtype=np.float64)
+    lam = spline_lambda(cutoff_hz, float(np.median(np.diff(tt))))
+    tq = np.clip(np.asarray(t_query, dtype=np.float64), tt[0], tt[-1])
+    pos, vel, acc = (np.empty((tq.size, 3)) for _ in range(3))
+    for j in range(3):
+        sp = make_smoothing_spline(tt, p[:, j], lam=lam)
+        pos[:, j], vel[:, j], acc[:, j] = sp(tq), sp.derivative(1)(tq), sp.derivative(2)(tq)
+    return pos, vel, acc
 
 
 def band_limit(acc, rate_hz: float, cutoff_hz: float) -> np.ndarray:
@@ -189,3 +216,63 @@ def band_limit(acc, rate_hz: float, cutoff_hz: float) -> np.ndarray:
         raise ConfigError(f"band limit {cutoff_hz} Hz is outside (0, {rate_hz / 2:g}) Hz")
     sos = butter(2, cutoff_hz / (rate_hz / 2), output="sos")
     return sosfiltfilt(sos, a, axis=0)
+
+
+def log_flight_truth(marg, lt, cfg: GnssConfig | None = None, imu_quat_wxyz=None) -> FlightTruth:
+    """The truth of a generic log (:class:`margnet.io.truth.LogTruth`) at its IMU instants.
+
+    * Clock offset (truth time = IMU time + offset): ``cfg.offset_s``, else the mapping's
+      ``offset_s``, else :func:`clock_offset` of the IMU attitude ``imu_quat_wxyz`` (e.g. a 6-axis
+      filter's; roll / pitch only, on at most ~100 Hz of it) against the truth's; a truth in the IMU's
+      rows whose correlation stays below 0.9 (too little attitude motion to tell) keeps offset 0.
+    * With ``gt_acc``: position, velocity and acceleration are the logged ones, linearly
+      interpolated (velocity from the position's central differences where ``gt_v`` is missing);
+      ``cutoff_hz`` None (full band). Without: the smoothing spline of :func:`spline_truth`
+      (``cfg.cutoff_hz``; the logged velocity is then not used, to keep the three consistent).
+    * ``valid``: inside the truth's span (less ``cfg.margin_s`` for the spline), and not within a
+      gap of the truth (steps over 5 median steps and 0.5 s; extended by the margin).
+    """
+    cfg = cfg or GnssConfig()
+    t = np.asarray(marg.t_s, dtype=np.float64)
+    tt = np.asarray(lt.t_s, dtype=np.float64)
+    if tt.size < 8:
+        raise DataError(f"{tt.size} truth samples: too few", lt.source or None)
+    if cfg.offset_s is not None or lt.offset_s is not None:
+        offset = float(cfg.offset_s if cfg.offset_s is not None else lt.offset_s)
+        r, how = float("nan"), "given" if cfg.offset_s is not None else "mapping offset_s"
+    else:
+        if imu_quat_wxyz is None:
+            raise DataError("no IMU attitude to align the clocks with; give offset_s", lt.source or None)
+        stride = max(1, int(marg.rate_hz // 100))
+        imu_rp = np.degrees(quat_to_euler(np.asarray(imu_quat_wxyz))[::stride, :2])
+        tr_rp = np.degrees(quat_to_euler(lt.quat_wxyz)[:, :2]) * np.array([1.0, -1.0])  # FLU -> FRD pitch
+        offset, r = clock_offset(t[::stride], imu_rp, tt, tr_rp, cfg.max_lag_s)
+        how = "roll/pitch correlation"
+        if lt.same_clock and not r >= 0.9:
+            offset, how = 0.0, f"same clock (correlation {r:.3f} too low to estimate)"
+    tq = t + offset
+    tc = np.clip(tq, tt[0], tt[-1])
+    if lt.acc_mps2 is not None:
+        def lin(a):
+            return np.column_stack([np.interp(tc, tt, a[:, j]) for j in range(a.shape[1])])
+
+        vel_src = lt.vel_mps if lt.vel_mps is not None else np.gradient(lt.pos_m, tt, axis=0)
+        pos, vel, acc = lin(lt.pos_m), lin(vel_src), lin(lt.acc_mps2)
+        margin, cutoff = 0.0, None
+        smoothing = {"method": "logged gt_p / gt_v / gt_acc, linear interpolation",
+                     "vel": "gt_v" if lt.vel_mps is not None else "central differences of gt_p"}
+    else:
+        pos, vel, acc = spline_truth(tq, tt, lt.pos_m, cfg.cutoff_hz)
+        margin, cutoff = cfg.margin_s, cfg.cutoff_hz
+        smoothing = smoothing_info(cfg, float(np.median(np.diff(tt))))
+    valid = (tq >= tt[0] + margin) & (tq <= tt[-1] - margin)
+    dt = np.diff(tt)
+    gaps = np.flatnonzero(dt > max(5.0 * float(np.median(dt)), 0.5))
+    for i in gaps:
+        valid &= ~((tq > tt[i] - margin) & (tq < tt[i + 1] + margin))
+    quat = interp_quats(tt, lt.quat_wxyz, tc)
+    meta = {"offset_from": how, "smoothing": smoothing, "truth_samples": int(tt.size),
+            "truth_dropped_rows": int(lt.dropped_rows), "truth_gaps": int(gaps.size), "truth_names": dict(lt.names),
+            "same_clock": bool(lt.same_clock)}
+    return FlightTruth(pos_m=pos, vel_mps=vel, acc_mps2=acc, quat_wxyz=quat, valid=valid, offset_s=float(offset),
+                       offset_r=float(r), cutoff_hz=cutoff, meta=meta)
