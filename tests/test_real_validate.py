@@ -145,3 +145,16 @@ def test_validate_unseen_and_errors(trained, cropped, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "01_x.mat" in err and "not a readable MATLAB file" in err
     assert main(["validate", "broad", str(tmp_path / "no.safetensors"), "--data", str(cropped)]) == 2
+
+
+def test_validate_broad_overall_rows(trained, cropped):
+    _, model = trained
+    doc = validate_broad(model, cropped, trials=["15", "10"])
+    ov = doc["overall"]
+    assert {"model", "EKFa", "GRDa", "VQFa", "integration_floor"} <= set(ov)  # the keys it had
+    assert set(ov["baselines"]) == {"EKFa", "GRDa", "VQFa", "EKFa+bias", "GRDa+bias", "VQFa+bias"}
+    for row in [ov["model"], *ov["baselines"].values()]:  # the ROW of margnet evaluate / validate flights
+        assert set(row["r"]) == {"X", "Y", "Z", "A"} and set(row["pos_err_m"]) == {"5", "10", "15"}
+        assert all(v is None or len(v) == 3 for v in row["pos_err_m"].values())
+    assert ov["baselines"]["VQFa"]["r"] == pytest.approx(ov["VQFa"]["r"], abs=1e-12)  # same samples, same band
+    assert ov["row_windows"] > 0

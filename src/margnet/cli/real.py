@@ -180,7 +180,7 @@ def fig7(data_dir, out_dir, trials, config_path, seed, json_path):
 
 @click.group("validate")
 def validate():
-    """Validate models on real recordings with ground truth (BROAD)."""
+    """Validate models on real recordings with ground truth (BROAD, flights with truth)."""
 
 
 @validate.command("broad")
@@ -197,10 +197,13 @@ def validate_broad_cmd(model, data_dir, trials, unseen, config_path, json_path):
 
     r is computed in the optical truth's band (the estimates pass the same FIR as the
     Savitzky-Golay differentiation); r_raw in the JSON is without it. Position errors: median
-    over windows started every second in the movement phase from the optical state.
+    over windows started every second in the movement phase from the optical state. Last, the
+    overall rows of `margnet evaluate` (5/10/15 s, seeded windows, + the <filter>+bias rows),
+    in the JSON as overall.model.pos_err_m and overall.baselines.
     """
     from margnet.core.provenance import write_json_atomic
     from margnet.real.validate import ValidateConfig, hkey, validate_broad
+    from margnet.real.validate_flights import format_rows
 
     cfg = _load_section(ValidateConfig, config_path, "validate")
     with progress() as pb:
@@ -217,9 +220,65 @@ def validate_broad_cmd(model, data_dir, trials, unseen, config_path, json_path):
         for m in doc["methods"]:
             click.echo(f"  {m:<8} {_fmt_r(e[m]['r'])}  " + "  ".join(f"{_fmt3(e[m][h]):>22}" for h in hs))
         click.echo(f"  {'floor':<8} {'':23}  " + "  ".join(f"{_fmt3(e['integration_floor'][h]):>22}" for h in hs))
+    ov = doc["overall"]
+    click.echo(f"overall rows as margnet evaluate ({ov['row_windows']} windows, the same for every method)")
+    for line in format_rows(ov, cfg.row_horizons_s):
+        click.echo("  " + line)
     seen = [n for n, e in doc["trials"].items() if e.get("split") in ("train", "validation")]
     if seen:
         console.print(f"[yellow]note: {len(seen)} trial(s) were in the model's training data "
+                      f"(--unseen skips them)[/yellow]")
+    if json_path:
+        write_json_atomic(json_path, doc)
+
+
+@validate.command("flights")
+@click.argument("data_dir", metavar="DIR", type=click.Path(exists=False))
+@click.option("--model", "model", required=True, type=click.Path(dir_okay=False), help="Model file (.safetensors).")
+@click.option("--mapping", type=click.Path(dir_okay=False), default=None,
+              help="Mapping file (TOML/JSON) of the logs' columns and their [truth] table (not needed for the "
+                   "quadrotor layout or HDF5 logs with gt_p/gt_q).")
+@click.option("--flights", default=None, help="Comma-separated flight names or numbers (default: all).")
+@click.option("--unseen", is_flag=True, help="Skip flights the model was trained / early-stopped on.")
+@click.option("--windows", "n_windows", type=click.IntRange(min=1), default=None,
+              help="Integration windows per flight (default 100; overall: windows x flights).")
+@click.option("--seed", type=int, default=None, help="Seed of the window draw (default 0).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="FlightValidateConfig (TOML/JSON, top level or a [validate] table: horizons_s, n_windows, "
+                   "seed, bias_rows, [gnss]).")
+@json_option
+def validate_flights_cmd(data_dir, model, mapping, flights, unseen, n_windows, seed, config_path, json_path):
+    """MODEL and the filters (EKF6a, GRD6a, VQF6a, or the 9-axis ones with a magnetometer, and +bias) on flights.
+
+    DIR: a folder of flights with truth (the layout of ../shared/data/quadrotor/horizontal,
+    path_*/IMU_1.csv + GT.csv; logs with gt_p/gt_q; other layouts via --mapping). Rows as
+    `margnet evaluate`: r X/Y/Z/A in the truth's band, median position error after 5/10/15 s over
+    windows inside each flight's valid span, every method on the same windows; per flight and
+    overall. --json writes {"flights": {NAME: {"model": ROW, "baselines": {...}}}, "overall": {...}}.
+    """
+    import dataclasses
+
+    from margnet.core.provenance import write_json_atomic
+    from margnet.real.validate_flights import FlightValidateConfig, format_rows, validate_flights
+
+    cfg = _load_section(FlightValidateConfig, config_path, "validate")
+    changes = {k: v for k, v in (("n_windows", n_windows), ("seed", seed)) if v is not None}
+    cfg = dataclasses.replace(cfg, **changes)
+    with progress() as pb:
+        task = pb.add_task("validate", total=None, info="")
+        doc = validate_flights(model, data_dir, cfg, mapping, _trial_list(flights), unseen,
+                               on_flight=lambda i, n, s: pb.update(task, completed=i, total=n, info=s))
+    for name, e in [*doc["flights"].items(), ("overall", doc["overall"])]:
+        extra = f", split {e['split']}" if e.get("split") else ""
+        extra += f", clock offset {e['offset_s']:+.3f} s" if "offset_s" in e else f", {e['flights']} flights"
+        click.echo(f"{name} ({e['samples']} samples, {e['windows']} windows{extra})")
+        for line in format_rows(e, cfg.horizons_s):
+            click.echo("  " + line)
+    bands = ", ".join("none" if b is None else f"{b:g} Hz" for b in doc["band_hz"])
+    click.echo(f"r in the truth's band ({bands}); {doc['spec']} at {doc['rate_hz']:g} Hz")
+    seen = [n for n, e in doc["flights"].items() if e.get("split") in ("train", "validation")]
+    if seen:
+        console.print(f"[yellow]note: {len(seen)} flight(s) were in the model's training data "
                       f"(--unseen skips them)[/yellow]")
     if json_path:
         write_json_atomic(json_path, doc)

@@ -19,7 +19,12 @@ Per trial (every file of the folder with a movement phase, or a chosen subset):
   same with the optical acceleration itself (the error of the scheme and of the truth).
 
 Overall: r over the valid movement samples of all trials concatenated (as the paper's r over
-a split), position errors the median over the windows of all trials pooled.
+a split), position errors the median over the windows of all trials pooled. ``overall`` also holds
+the rows of ``margnet evaluate`` / ``validate flights``: ``overall["model"]`` gains ``pos_err_m``
+(``{"5", "10", "15"}``: median error over ``row_windows`` x trials seeded windows of 15 s inside the
+valid movement runs, :func:`margnet.metrics.evaluate.rows_for`, every method on the same windows) and
+``overall["baselines"]`` = ``{name: ROW}`` for the baselines and their ``+bias`` variants
+(:func:`margnet.features.bias.correct_channels`), ``ROW = {"r", "r_raw", "pos_err_m"}``.
 """
 
 from __future__ import annotations
@@ -35,12 +40,15 @@ import numpy as np
 from margnet.core.config import to_dict
 from margnet.core.errors import DataError
 from margnet.core.provenance import code_version
+from margnet.features import channels as ch
+from margnet.features.bias import BaroConfig, BiasConfig, correct_channels
 from margnet.io.broad import list_broad_trials, read_broad
 from margnet.io.h5 import get_json_attr, h5_open
 from margnet.metrics.correlation import r_xyza
-from margnet.metrics.integration import double_integrate
+from margnet.metrics.evaluate import horizon_key, rows_for
+from margnet.metrics.integration import WindowConfig, double_integrate
 from margnet.nn import Estimator
-from margnet.real.broadset import BroadDatasetConfig, broad_scenario, resolve_trials, trial_kind
+from margnet.real.broadset import BroadDatasetConfig, broad_scenario, resolve_trials, segments, trial_kind
 from margnet.real.inputs import model_dataset_config, model_tokens, predict_arrays
 from margnet.real.optical import OpticalConfig, band_limit
 
@@ -55,6 +63,8 @@ class ValidateConfig:
     horizons_s: tuple[float, ...] = (5.0, 10.0)
     window_step_s: float = 1.0
     baselines: list[str] = field(default_factory=lambda: list(BASELINES))
+    row_horizons_s: tuple[float, ...] = (5.0, 10.0, 15.0)
+    row_windows: int = 100
 
     def __post_init__(self):
         if not self.horizons_s or any(h <= 0 for h in self.horizons_s):
@@ -64,6 +74,38 @@ class ValidateConfig:
         bad = [b for b in self.baselines if b not in BASELINES]
         if bad:
             raise ValueError(f"unknown baseline {bad[0]!r} (valid: {', '.join(BASELINES)})")
+
+
+def bias_handled(chans: dict[str, np.ndarray], token: str, rate_hz: float, bias: BiasConfig,
+                 baro: BaroConfig | None) -> np.ndarray:
+    """:func:`~margnet.features.bias.correct_channels` of any filter acceleration token (6-axis ones included)."""
+    view = {"Acc": chans["Acc"], "Gyr": chans["Gyr"], "GRDq": chans[ch.quat_token(token)]}
+    if "Baro" in chans:
+        view["Baro"] = chans["Baro"]
+    return correct_channels(view, "GRDa", rate_hz, bias, baro, acc_world_mps2=chans[token])
+
+
+def rows_in_band(truth: dict[str, dict], est: dict[str, dict], band: dict[str, np.ndarray], y: np.ndarray,
+                 wcfg: WindowConfig, horizons) -> tuple[dict[str, dict], int]:
+    """ROW per method (:func:`~margnet.metrics.evaluate.rows_for`) with ``r`` of the band-limited ``band[m]``
+    against ``y`` (the truth samples of ``truth``'s runs, in order) and ``r_raw`` of the estimate itself;
+    a horizon no run is long enough for is None."""
+    fit = [h for h in horizons if any(np.asarray(s["t_s"]).shape[0] > round(h * _rate(s)) for s in truth.values())]
+    rows, n = ({}, 0)
+    if fit:
+        rows, n = rows_for(truth, est, WindowConfig(horizons_s=tuple(fit), n_windows=wcfg.n_windows, seed=wcfg.seed))
+    out = {}
+    for m in est:
+        pe = rows[m]["pos_err_m"] if m in rows else {}
+        raw = rows[m]["r"] if m in rows else r_xyza(y, np.concatenate([est[m][s] for s in truth]), m)
+        out[m] = {"r": r_xyza(y, band[m], m), "r_raw": raw,
+                  "pos_err_m": {horizon_key(h): pe.get(horizon_key(h)) for h in horizons}}
+    return out, n
+
+
+def _rate(sc) -> float:
+    t = np.asarray(sc["t_s"])
+    return 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1.0
 
 
 def hkey(h: float) -> str:
@@ -158,16 +200,24 @@ def validate_broad(model, data_dir, cfg: ValidateConfig | None = None, trials: l
     }
     pooled_y, pooled, pooled_band = [], {m: [] for m in methods}, {m: [] for m in methods}
     pooled_err = {m: [] for m in [*methods, "integration_floor"]}
+    bias, baro = BiasConfig(), BaroConfig()
+    row_methods = [*methods, *(b + "+bias" for b in cfg.baselines)]
+    row_truth: dict[str, dict] = {}
+    row_est: dict[str, dict] = {m: {} for m in row_methods}
+    row_band: dict[str, list] = {m: [] for m in row_methods}
     rate = None
     for i, f in enumerate(files):
         trial = read_broad(f)
         if not trial.movement.any():
             continue
-        sc = broad_scenario(trial, bcfg, tokens=toks + list(cfg.baselines))
+        sc = broad_scenario(trial, bcfg, tokens=list(dict.fromkeys(
+            toks + list(cfg.baselines) + [ch.quat_token(b) for b in cfg.baselines] + ["Acc", "Gyr"])))
         rate = sc["meta"]["rate_hz"]
         est_acc = {"model": predict_arrays(est, sc, f)}
         for b in cfg.baselines:
             est_acc[b] = sc[b]
+        for b in cfg.baselines:
+            est_acc[b + "+bias"] = bias_handled(sc, b, rate, bias, baro)
         y = sc["target"]
         mask = sc["valid"] & sc["movement"]
         steps = [round(h * rate) for h in cfg.horizons_s]
@@ -187,6 +237,16 @@ def validate_broad(model, data_dir, cfg: ValidateConfig | None = None, trials: l
         entry["integration_floor"] = _medians(err, cfg.horizons_s)
         pooled_err["integration_floor"].append(err)
         pooled_y.append(y[mask])
+        runs = segments(mask, 2)
+        keep = np.zeros(mask.shape, dtype=bool)
+        for k, (a, b) in enumerate(runs):
+            keep[a:b] = True
+            row_truth[f"{trial.name}#{k}"] = {"t_s": sc["t_s"][a:b], "pos_m": sc["pos_m"][a:b],
+                                              "vel_mps": sc["vel_mps"][a:b], "target": y[a:b]}
+            for m in row_methods:
+                row_est[m][f"{trial.name}#{k}"] = est_acc[m][a:b]
+        for m in row_methods:
+            row_band[m].append(band_limit(est_acc[m], rate, cfg.optical)[keep])
         doc["trials"][trial.name] = entry
         if on_trial is not None:
             on_trial(i + 1, len(files), trial.name)
@@ -200,6 +260,13 @@ def validate_broad(model, data_dir, cfg: ValidateConfig | None = None, trials: l
                  "r_raw": _r(Y, np.concatenate(pooled[m]), f"overall {m}"),
                  **_medians(np.concatenate(pooled_err[m]), cfg.horizons_s)}
     ov["integration_floor"] = _medians(np.concatenate(pooled_err["integration_floor"]), cfg.horizons_s)
+    ykeep = np.concatenate([s["target"] for s in row_truth.values()])
+    wcfg = WindowConfig(horizons_s=tuple(cfg.row_horizons_s), n_windows=cfg.row_windows * len(doc["trials"]))
+    rows, n_rows = rows_in_band(row_truth, row_est, {m: np.concatenate(v) for m, v in row_band.items()}, ykeep,
+                                wcfg, cfg.row_horizons_s)
+    ov["model"]["pos_err_m"] = rows["model"]["pos_err_m"]
+    ov["baselines"] = {m: rows[m] for m in row_methods if m != "model"}
+    ov["row_windows"] = int(n_rows)
     doc["overall"] = ov
     doc["rate_hz"] = rate
     doc["wall_s"] = time.perf_counter() - t0
