@@ -51,7 +51,7 @@ import numpy as np
 from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import MargRecord
-from margnet.io.generic import axes_matrix, check_columns_finite, check_marg
+from margnet.io.generic import axes_matrix, check_columns_finite, check_line_end, check_marg, loadtxt
 from margnet.io.limits import PlausibilityLimits, resolve_limits
 
 #: first header line of every blackbox log (also the separator between logs of one file)
@@ -271,8 +271,9 @@ def read_betaflight_csv(path, cfg: BetaflightConfig | None = None, headers=None,
         if m and m.group("name") in _FIELDS and m.group("name") not in where:
             where[m.group("name")] = (i, (m.group("unit") or "").strip())
     order = list(where)
+    check_line_end(p)
     try:
-        data = np.loadtxt(p, delimiter=",", skiprows=1, usecols=[where[n][0] for n in order], ndmin=2, dtype=float)
+        data = loadtxt(p, delimiter=",", skiprows=1, usecols=[where[n][0] for n in order], ndmin=2, dtype=float)
     except ValueError as e:
         msg = str(e).splitlines()[0]
         mm = re.search(r"row (\d+), column (\d+)", msg)

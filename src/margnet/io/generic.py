@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import csv
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -381,6 +382,34 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
                       axes=axes)
 
 
+def loadtxt(*args, **kwargs) -> np.ndarray:
+    """:func:`numpy.loadtxt` without its "input contained no data" warning (the callers report empty tables)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="loadtxt: input contained no data")
+        return np.loadtxt(*args, **kwargs)
+
+
+def check_line_end(path) -> None:
+    """DataError when a text log's last line has no line end: the file was cut short inside a row.
+
+    A truncated copy (interrupted transfer, full disk) ends in the middle of a row, where a value
+    cut short (``-40.18`` of ``-40.1828598``) would otherwise be read as data. Loggers,
+    blackbox_decode, numpy, pandas and spreadsheets end every row, the last one included.
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            if fh.seek(0, 2) == 0:
+                return
+            fh.seek(-1, 2)
+            last = fh.read(1)
+    except OSError as e:
+        raise DataError(f"cannot read CSV ({e.strerror})", p) from None
+    if last not in (b"\n", b"\r"):
+        raise DataError("the last line has no line end: the file looks cut short inside a row (truncated "
+                        "copy?); remove the partial row, or end the file with a newline if it is complete", p)
+
+
 def _chosen(spec: ChannelSpec, defaults: list) -> tuple[list, bool]:
     """Candidate name lists for a channel and whether they were given explicitly."""
     if spec.dataset:
@@ -433,9 +462,10 @@ def _load_csv(p: Path, m: LogMapping):
         names[ch] = ",".join(found)
     order = [c for ch in want for c in want[ch]]
     usecols = [index[c] for c in order]
+    check_line_end(p)
     try:
-        data = np.loadtxt(p, delimiter=m.delimiter, skiprows=n_skip, usecols=usecols, ndmin=2, dtype=float,
-                          encoding="utf-8-sig")
+        data = loadtxt(p, delimiter=m.delimiter, skiprows=n_skip, usecols=usecols, ndmin=2, dtype=float,
+                       encoding="utf-8-sig")
     except ValueError as e:
         msg = str(e).splitlines()[0]
         mm = re.search(r"row (\d+), column (\d+)", msg)

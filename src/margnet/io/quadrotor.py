@@ -26,6 +26,7 @@ import numpy as np
 from margnet.core.errors import DataError
 from margnet.core.frames import quat_canonical, quat_from_euler
 from margnet.core.records import MargRecord
+from margnet.io.generic import check_line_end, loadtxt
 
 IMU_FILE = "IMU_1.csv"
 GT_FILE = "GT.csv"
@@ -102,10 +103,11 @@ def _read_csv(path: Path, need: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Columns of a CSV with a header row (names stripped), as float64 arrays; DataError on anything off."""
     if not path.is_file():
         raise DataError("file not found", path)
+    check_line_end(path)
     try:
         with open(path, encoding="utf-8", errors="replace") as fh:
             header = [h.strip() for h in fh.readline().split(",")]
-            data = np.loadtxt(fh, delimiter=",", ndmin=2, usecols=range(len(header)))
+            data = loadtxt(fh, delimiter=",", ndmin=2, usecols=range(len(header)))
     except ValueError as e:
         raise DataError(f"not a numeric CSV table ({e})", path) from None
     missing = [c for c in need if c not in header]
