@@ -172,6 +172,9 @@ def _to_record(cols: dict[str, tuple[np.ndarray, str]], headers: dict, cfg: Beta
         if req not in cols:
             raise DataError(f"missing column {req!r} (is the accelerometer / gyro logged? "
                             f"fields: {', '.join(list(cols)[:10])})", path)
+    n = cols["time"][0].size
+    if n < 10:  # before anything indexes the first sample (an empty table: a header without rows)
+        raise DataError(f"time: only {n} samples (need at least 10)", path)
     for name, (v, _u) in cols.items():
         check_columns_finite(name, v, path)
     t_raw, t_unit = cols["time"]
