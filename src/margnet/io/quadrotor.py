@@ -18,6 +18,7 @@ session, up to ~0.7 s); :mod:`margnet.real.gnss` estimates it from the data.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,11 +28,20 @@ from margnet.core.errors import DataError
 from margnet.core.frames import quat_canonical, quat_from_euler
 from margnet.core.records import MargRecord
 from margnet.io.generic import check_line_end, loadtxt
+from margnet.io.limits import PlausibilityLimits
 
 IMU_FILE = "IMU_1.csv"
 GT_FILE = "GT.csv"
 IMU_COLUMNS = ("time", "Euler_X", "Euler_Y", "Euler_Z", "Acc_X", "Acc_Y", "Acc_Z", "Gyr_X", "Gyr_Y", "Gyr_Z")
 GT_COLUMNS = ("time", "North", "East", "Down", "roll(degrees)", "pitch(degrees)", "compass_heading(degrees)")
+_LIMITS = PlausibilityLimits()
+#: per-sample plausible ranges in the files' units: column -> (largest |value|, unit, what it stands for)
+IMU_RANGES = {**{f"Acc_{a}": (_LIMITS.acc_mps2, "m/s^2", "2 x a 16 g sensor's full scale") for a in "XYZ"},
+              **{f"Gyr_{a}": (math.degrees(_LIMITS.gyr_rads), "deg/s", "1.5 x a 4000 deg/s gyro's full scale")
+                 for a in "XYZ"}}
+GT_RANGES = {**{c: (1e5, "m", "100 km from the start point") for c in ("North", "East", "Down")},
+             **{c: (360.0, "deg", "a full turn") for c in ("roll(degrees)", "pitch(degrees)",
+                                                            "compass_heading(degrees)")}}
 
 
 @dataclass
@@ -59,22 +69,29 @@ class GnssTruth:
     meta: dict = field(default_factory=dict)
 
 
-def repair_time(cols: dict[str, np.ndarray], max_fill: int = 3) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+def repair_time(cols: dict[str, np.ndarray], max_fill: int = 3,
+                max_drop: int = 3) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """Drop rows whose time does not advance, fill short gaps; counts of each repair.
 
     Real logs carry such glitches (``path_13`` of the shared flights has a repeated time stamp on a
     garbled row right after a lost sample). Rows whose ``time`` is not after the last kept row are
-    dropped; a gap of up to ``max_fill`` missing samples (at the median step) is filled by linear
+    dropped, up to ``max_drop`` in a row (more is a clock reset or rows out of order: an error); a
+    gap of up to ``max_fill`` missing samples (at the median step) is filled by linear
     interpolation of every column; a longer gap is an error.
     """
     t = cols["time"]
     keep = np.ones(t.size, dtype=bool)
-    last = t[0]
+    last, run = t[0], 0
     for i in range(1, t.size):  # sequential: one bad row must not drop the rows after it
         if t[i] <= last:
             keep[i] = False
+            run += 1
+            if run > max_drop:
+                k = i - run + 1
+                raise DataError(f"time goes back at sample {k} ({t[k - 1]:.6g} -> {t[k]:.6g} s) and stays behind "
+                                f"for more than {max_drop} samples (a clock reset or rows out of order)")
         else:
-            last = t[i]
+            last, run = t[i], 0
     cols = {k: v[keep] for k, v in cols.items()}
     t = cols["time"]
     step = float(np.median(np.diff(t)))
@@ -91,8 +108,14 @@ def repair_time(cols: dict[str, np.ndarray], max_fill: int = 3) -> tuple[dict[st
     return cols, {"dropped_rows": int((~keep).sum()), "filled_samples": filled}
 
 
-def _repaired(path: Path, need: tuple[str, ...], max_fill: int):
+def _repaired(path: Path, need: tuple[str, ...], max_fill: int, ranges: dict[str, tuple[float, str, str]]):
     cols = _read_csv(path, need)
+    for c, (lim, unit, why) in ranges.items():
+        bad = np.abs(cols[c]) > lim
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise DataError(f"{c} = {cols[c][i]:.4g} {unit} in line {i + 2} (time {cols['time'][i]:.6g} s) is outside "
+                            f"the plausible range ±{lim:.4g} {unit} ({why}); {int(bad.sum())} such rows", path)
     try:
         return repair_time(cols, max_fill)
     except DataError as e:
@@ -167,12 +190,20 @@ def read_flight(path) -> tuple[MargRecord, GnssTruth]:
         median rate.
     truth : GnssTruth
         The truth on its own clock (see :mod:`margnet.real.gnss` for the alignment).
+
+    Raises
+    ------
+    DataError
+        One line naming the file: a missing column, a non-numeric or non-finite value, a file cut
+        short inside a row, time that goes back for more than a few rows or leaves a gap, a value
+        outside :data:`IMU_RANGES` / :data:`GT_RANGES` (sensor full scales, 100 km, a full turn;
+        column, line and time given), a median ``|acc|`` far from 1 g.
     """
     p = Path(path)
     if not is_flight_dir(p):
         raise DataError(f"not a flight folder (needs {IMU_FILE} and {GT_FILE})", p)
-    imu, repairs = _repaired(p / IMU_FILE, IMU_COLUMNS, max_fill=3)
-    gt, gt_repairs = _repaired(p / GT_FILE, GT_COLUMNS, max_fill=0)
+    imu, repairs = _repaired(p / IMU_FILE, IMU_COLUMNS, max_fill=3, ranges=IMU_RANGES)
+    gt, gt_repairs = _repaired(p / GT_FILE, GT_COLUMNS, max_fill=0, ranges=GT_RANGES)
     t = imu["time"]
     acc = np.stack([imu["Acc_X"], imu["Acc_Y"], imu["Acc_Z"]], axis=1)
     gyr = np.radians(np.stack([imu["Gyr_X"], imu["Gyr_Y"], imu["Gyr_Z"]], axis=1))
