@@ -35,8 +35,20 @@ from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.provenance import code_version
 from margnet.core.records import MargRecord, Scenario, TruthRecord
 from margnet.io.h5 import get_json_attr, h5_create, h5_open, put, put_json_attr, require
+from margnet.io.limits import PlausibilityLimits
 
 FORMAT = "margnet-database/1"
+_LIM = PlausibilityLimits()
+#: per-sample plausible ranges of a loaded scenario (the readers' defaults: sensor full scales with a
+#: margin): dataset -> (low, high, what the range stands for); a value beyond them is a damaged file
+PLAUSIBLE: dict[str, tuple[float, float, str]] = {
+    **{k: (-_LIM.acc_mps2, _LIM.acc_mps2, "2 x a 16 g sensor's full scale")
+       for k in ("sensors/acc_mps2", "truth/acc_mps2", "truth/sf_mps2")},
+    **{k: (-_LIM.gyr_rads, _LIM.gyr_rads, "1.5 x a 4000 deg/s gyro's full scale")
+       for k in ("sensors/gyr_rads", "truth/gyr_rads")},
+    **{k: (-_LIM.mag_uT, _LIM.mag_uT, "100 x the Earth field") for k in ("sensors/mag_uT", "truth/mag_uT")},
+    "sensors/baro_m": (_LIM.baro_min_m, _LIM.baro_max_m, "a barometer's plausible altitudes"),
+}
 
 #: dataset path -> (record attribute, columns or 0 for a vector, unit)
 TRUTH_FIELDS: dict[str, tuple[str, int, str]] = {
@@ -227,13 +239,13 @@ class Database:
                 "config": get_json_attr(self._f, "config", {}),
                 "seed": int(a["seed"]),
                 "code_version": str(a["code_version"]),
-                "rate_hz": float(a["rate_hz"]),
+                "rate_hz": _positive_rate(a["rate_hz"]),
                 "gravity_mps2": float(a["gravity_mps2"]),
                 "earth_field_uT": get_json_attr(self._f, "earth_field_uT"),
                 "n_scenarios": int(a.get("n_scenarios", len(self._f["scenarios"]))),
                 "duration_s": float(a.get("duration_s", np.nan)),
             }
-        except (KeyError, ValueError, json.JSONDecodeError) as e:
+        except (KeyError, ValueError, TypeError, json.JSONDecodeError) as e:
             raise DataError(f"corrupt database header ({type(e).__name__}: {e})", self.path) from None
 
     @property
@@ -290,6 +302,8 @@ class Database:
             want = (n,) if cols == 0 else (n, cols)
             if a.shape != want:
                 raise DataError(f"scenario {name!r}: {key} has shape {a.shape}, expected {want}", self.path)
+            if key in PLAUSIBLE:
+                self._check_plausible(name, key, a, t)
             vals[key] = a
         truth = TruthRecord(t_s=t, rate_hz=rate, **{attr: vals[k] for k, (attr, _c, _u) in TRUTH_FIELDS.items()})
         marg = MargRecord(t_s=t, rate_hz=rate, source=f"{self.path}#{name}",
@@ -299,6 +313,20 @@ class Database:
         meta.update(seed=m["seed"], tracking_rms=m["tracking_rms"], duration_s=m["duration_s"])
         return Scenario(name=name, kind=str(g.attrs["kind"]), truth=truth, marg=marg, meta=meta)
 
+    def _check_plausible(self, name: str, key: str, a: np.ndarray, t: np.ndarray) -> None:
+        lo, hi, why = PLAUSIBLE[key]
+        bad = (a < lo) | (a > hi)
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            i = int(idx[0])
+            at = f"{key}[{i}, {int(idx[1])}]" if a.ndim == 2 else f"{key}[{i}]"
+            unit = {**TRUTH_FIELDS, **SENSOR_FIELDS}[key][2]
+            rng = f"±{hi:.4g}" if lo == -hi else f"{lo:g}..{hi:g}"
+            n_bad = int((bad.any(axis=1) if a.ndim == 2 else bad).sum())
+            raise DataError(f"scenario {name!r}: {at} = {float(a[tuple(idx)]):.4g} {unit} (t = {float(t[i]):.6g} s) "
+                            f"is outside the plausible range {rng} {unit} ({why}); {n_bad} such samples: a damaged "
+                            "database", self.path)
+
     def close(self) -> None:
         self._f.close()
 
@@ -307,6 +335,13 @@ class Database:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _positive_rate(v) -> float:
+    r = float(v)
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"rate_hz must be a positive rate, got {r!r}")
+    return r
 
 
 def open_database(path: str | Path) -> Database:
