@@ -19,8 +19,13 @@ from margnet.core.records import ChannelTable, DatasetSource
 from margnet.dataset.splits import SPLITS
 from margnet.features import channels as ch
 from margnet.io.h5 import get_json_attr, h5_open
+from margnet.io.limits import PlausibilityLimits
 
 FORMAT = "margnet-dataset/1"
+_LIM = PlausibilityLimits()
+#: per-sample plausible magnitude of stored arrays (the log readers' limits): name -> (limit, unit)
+PLAUSIBLE: dict[str, tuple[float, str]] = {"Acc": (_LIM.acc_mps2, "m/s2"), "Gyr": (_LIM.gyr_rads, "rad/s"),
+                                           "Mag": (_LIM.mag_uT, "uT"), "target": (_LIM.acc_mps2, "m/s2")}
 
 
 def file_sha256(path: str | Path) -> str:
@@ -59,8 +64,11 @@ class Dataset:
             for grp in ("scenarios", "splits"):
                 if grp not in f:
                     raise DataError(f"missing group '/{grp}'", p)
-            attrs = {k: (get_json_attr(f, k) if k in ("config", "columns") else _plain(v))
-                     for k, v in f.attrs.items()}
+            try:
+                attrs = {k: (get_json_attr(f, k) if k in ("config", "columns") else _plain(v))
+                         for k, v in f.attrs.items()}
+            except json.JSONDecodeError as e:
+                raise DataError(f"attribute 'config' or 'columns' is not valid JSON ({e.msg})", p) from None
             rate = attrs.get("rate_hz")
             if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (np.isfinite(rate) and rate > 0):
                 raise DataError(f"attribute 'rate_hz' is missing or not a positive rate ({rate!r})", p)
@@ -163,12 +171,33 @@ class Dataset:
                 m = self.lengths[name]
                 col = 0
                 for tok, keep in sel:
-                    X[row:row + m, col:col + len(keep)] = g[tok][()][:, keep]
+                    X[row:row + m, col:col + len(keep)] = self._block(g, tok, name, m)[:, keep]
                     col += len(keep)
-                Y[row:row + m] = g["target"][()]
+                Y[row:row + m] = self._block(g, "target", name, m, cols=3)
                 seg[row:row + m] = i
                 row += m
         return X, Y, seg
+
+    def _block(self, g, key: str, name: str, m: int, cols: int | None = None) -> np.ndarray:
+        """``g[key]`` of scenario ``name`` checked: ``m`` rows (``cols`` columns), finite, plausible (PLAUSIBLE)."""
+        a = g[key][()]
+        if a.ndim != 2 or a.shape[0] != m or (cols is not None and a.shape[1] != cols):
+            want = f"({m}, {cols})" if cols is not None else f"({m}, ...) like t_s"
+            raise DataError(f"scenario {name!r}: {key} has shape {a.shape}, expected {want}", self.path)
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            raise DataError(f"scenario {name!r}: {key} holds {int(bad.sum())} non-finite values (first at sample {i})",
+                            self.path)
+        if key in PLAUSIBLE:
+            lim, unit = PLAUSIBLE[key]
+            over = np.abs(a) > lim
+            if over.any():
+                i, j = (int(x) for x in np.argwhere(over)[0])
+                raise DataError(f"scenario {name!r}: {key}[{i}, {j}] = {a[i, j]:.4g} {unit} is outside the plausible "
+                                f"range ±{lim:.4g} {unit} (the log readers' limit); {int(over.any(axis=1).sum())} "
+                                "such samples: a damaged dataset", self.path)
+        return a
 
     def table(self, spec: str, split: str | Sequence[str] = "train") -> ChannelTable:
         """:meth:`arrays` as a :class:`~margnet.core.records.ChannelTable` (columns, units, rate, provenance)."""
