@@ -2,7 +2,8 @@
 
 Sub-commands live in their own modules (``margnet.cli.<module>``) and are imported
 only when used, so ``margnet --help`` stays fast (no torch / numba import).
-User errors (:class:`~margnet.core.errors.MargnetError`) print one line and exit 2.
+User errors (:class:`~margnet.core.errors.MargnetError`, and click's usage errors: a bad flag
+value, a missing option) print one ``error:`` line and exit 2.
 SIGTERM (and SIGHUP) end a command as Ctrl-C does: context managers run, so temporary files
 are removed and worker pools / Dask clusters shut down, then ``aborted (SIGTERM)``, exit 143.
 """
@@ -168,6 +169,10 @@ def _run(argv: list[str] | None) -> int:
         return 2
     except click.exceptions.Abort as e:
         return _interrupted(e)
+    except click.UsageError as e:  # a bad flag or argument: one line as every user error, exit 2
+        hint = f" (see '{e.ctx.command_path} --help')" if e.ctx is not None else ""
+        click.echo(f"error: {' '.join(e.format_message().split())}{hint}", err=True)
+        return e.exit_code
     except click.ClickException as e:
         e.show()
         return e.exit_code
