@@ -60,8 +60,12 @@ def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, 
     also writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
     "epochs", "stopped"}`` (with --repeats N: "r" is the mean, plus "r_sd", "seeds", "runs").
     """
+    import math
+
     from margnet.core.errors import ConfigError
 
+    if max_time is not None and not (math.isfinite(max_time) and max_time > 0):
+        raise ConfigError(f"--max-time: must be a positive, finite number of seconds, got {max_time:g}")
     if arch is None and spec is None and hidden is None:
         given = [name for name, v in zip(PAPER_ONLY, (trainer, init, no_scaling or None, device, max_time),
                                          strict=True) if v is not None]
@@ -115,6 +119,7 @@ def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, js
 def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling,
                    device, config_path, out, json_path, quiet):
     from margnet.core.config import load_config
+    from margnet.core.errors import DataError
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import Dataset
     from margnet.features import channels as ch
@@ -130,6 +135,9 @@ def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max
     ch.columns(spec)  # a bad spec fails before the dataset is read
     ds = Dataset.open(dataset_path)
     data = {s: ds.table(spec, s) for s in SPLITS}
+    for s in ("train", "validation"):  # the test split is only scored, so it may be empty
+        if data[s].X.shape[0] == 0:
+            raise DataError(f"split {s!r} holds no samples", dataset_path)
     limit = getattr(cfg, cfg.trainer).epochs
     with progress(disable=quiet) as bar:
 

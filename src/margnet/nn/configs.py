@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -40,8 +41,9 @@ class LMConfig:
             raise ConfigError("lm: epochs >= 0, max_fail >= 1, chunk >= 0 and subsample >= 1 are required")
         if not (0 < self.mu_dec < 1 < self.mu_inc) or self.mu <= 0 or self.mu_max <= 0:
             raise ConfigError("lm: need mu > 0, mu_max > 0, 0 < mu_dec < 1 < mu_inc")
-        if self.max_time_s is not None and self.max_time_s <= 0:
-            raise ConfigError("lm: max_time_s must be positive (or omitted for no limit)")
+        if self.max_time_s is not None and not (math.isfinite(self.max_time_s) and self.max_time_s > 0):
+            raise ConfigError("lm: max_time_s must be a positive, finite number of seconds (or omitted for no "
+                              f"limit), got {self.max_time_s!r}")
 
 
 @dataclass
@@ -80,8 +82,9 @@ class FastConfig:
             raise ConfigError("fast: patience must be >= 1 (or omitted for the method's default)")
         if not (self.lr > 0 and 0 < self.lr_final <= self.lr and 0 < self.plateau_factor < 1):
             raise ConfigError("fast: need lr > 0, 0 < lr_final <= lr, 0 < plateau_factor < 1")
-        if self.max_time_s is not None and self.max_time_s <= 0:
-            raise ConfigError("fast: max_time_s must be positive (or omitted for no limit)")
+        if self.max_time_s is not None and not (math.isfinite(self.max_time_s) and self.max_time_s > 0):
+            raise ConfigError("fast: max_time_s must be a positive, finite number of seconds (or omitted for no "
+                              f"limit), got {self.max_time_s!r}")
 
     @property
     def patience_or_default(self) -> int:
