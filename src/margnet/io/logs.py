@@ -28,7 +28,7 @@ from margnet.core.errors import ConfigError, DataError
 from margnet.core.records import MargRecord
 from margnet.io.betaflight import LOG_START, BetaflightConfig, is_blackbox_csv, read_betaflight_bbl, read_betaflight_csv
 from margnet.io.broad import read_broad
-from margnet.io.generic import LogMapping, axes_matrix, read_generic
+from margnet.io.generic import LogMapping, axes_matrix, read_generic, unit_factor
 from margnet.io.h5 import h5_open
 from margnet.io.limits import PlausibilityLimits, resolve_limits
 from margnet.io.truth import TruthMapping
@@ -39,7 +39,7 @@ _H5 = (".h5", ".hdf5", ".hdf")
 def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
     """Read a mapping file: generic keys at top level, Betaflight options under ``[betaflight]``.
 
-    The axes specs are checked here, so a bad one names the mapping file (not the log).
+    The axes specs and the units are checked here, so a bad one names the mapping file (not the log).
     """
     p = Path(path)
     data = read_config_file(p, "mapping file")
@@ -51,6 +51,10 @@ def load_mapping(path) -> tuple[LogMapping, BetaflightConfig]:
         specs += [(f"{ch}.axes", getattr(lm, ch).axes) for ch in ("acc", "gyr", "mag") if getattr(lm, ch).axes]
         for where, axes in specs:
             axes_matrix(axes, where)
+        for chan in ("time", "acc", "gyr", "mag", "baro"):
+            unit = getattr(lm, chan).unit
+            if unit:
+                unit_factor(chan, unit, f"{chan}.unit")
     except (ConfigError, DataError) as e:
         raise ConfigError(str(e), p) from None
     return lm, bc
