@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,6 +80,12 @@ class EstimateConfig:
                 raise ValueError(f"{k} must be positive")
         if self.min_rest_s < 0:
             raise ValueError("min_rest_s must be >= 0")
+        for k, unit in (("p0_m", "m"), ("v0_mps", "m/s")):
+            v = getattr(self, k)
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                # a ConfigError, not a ValueError: `margnet estimate --p0/--v0` replaces these without a try
+                raise ConfigError(f"{k} (--{k[:2]}) must be three finite numbers x,y,z ({unit}, world ENU), "
+                                  f"got {tuple(v)}")
 
 
 def detect_rest(acc, gyr, rate_hz: float, cfg: EstimateConfig | None = None) -> np.ndarray:
