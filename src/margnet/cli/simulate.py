@@ -105,8 +105,12 @@ def simulate(scale, seed, out, config_path, classes, from_path, workers, ideal, 
         changes["sensors"] = dataclasses.replace(cfg.sensors, ideal=True)
     try:
         cfg = dataclasses.replace(cfg, **changes).resolved()
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+    except (ValueError, ConfigError) as e:
+        if isinstance(e, ConfigError) and e.path is not None:
+            raise
+        # a problem of the file's own settings (e.g. an impossible scenario plan) names the file; of the flags not
+        own = config_path is not None and _file_error(load_config, config_path) == str(e)
+        raise ConfigError(str(e), config_path if own else None) from None
     if print_config:
         click.echo(to_toml(to_dict(cfg)), nl=False)
         return
@@ -133,6 +137,18 @@ def simulate(scale, seed, out, config_path, classes, from_path, workers, ideal, 
                   f"{tr['max_pos_m']:.2e} m, {tr['max_ang_rad']:.2e} rad")
     if json_path:
         write_json_atomic(json_path, summary)
+
+
+def _file_error(load_config, config_path) -> str | None:
+    """The error of the config file itself, resolved without the command's flags (None if it resolves)."""
+    from margnet.core.errors import ConfigError
+    from margnet.sim.simulate import SimConfig
+
+    try:
+        load_config(SimConfig, config_path).resolved()
+    except (ValueError, ConfigError) as e:
+        return str(e)
+    return None
 
 
 @click.group("database")
