@@ -45,6 +45,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     the C-vs-Python errors, ns per call on this machine and object sizes (host, and
     Cortex-M4 when arm-none-eabi-gcc is installed).
     """
+    import math
     from pathlib import Path
 
     from margnet.core.errors import ConfigError, ModelFileError
@@ -58,6 +59,8 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
 
     if iterations < 1:
         raise ConfigError("--iterations must be >= 1")
+    if raw_rate_hz is not None and not (math.isfinite(raw_rate_hz) and raw_rate_hz > 0):
+        raise ConfigError(f"--raw-rate: must be a positive, finite rate in Hz, got {raw_rate_hz:g}")
     est = Estimator.load(model)
     if est.kind != "network":
         raise ModelFileError("the default estimator has no C export yet; export a paper network", model)
