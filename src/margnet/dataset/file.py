@@ -194,9 +194,10 @@ class Dataset:
             over = np.abs(a) > lim
             if over.any():
                 i, j = (int(x) for x in np.argwhere(over)[0])
+                k = int(over.any(axis=1).sum())
                 raise DataError(f"scenario {name!r}: {key}[{i}, {j}] = {a[i, j]:.4g} {unit} is outside the plausible "
-                                f"range ±{lim:.4g} {unit} (the log readers' limit); {int(over.any(axis=1).sum())} "
-                                "such samples: a damaged dataset", self.path)
+                                f"range ±{lim:.4g} {unit} (the log readers' limit); {k} such "
+                                f"sample{'s' if k != 1 else ''}: a damaged dataset", self.path)
         return a
 
     def table(self, spec: str, split: str | Sequence[str] = "train") -> ChannelTable:

@@ -324,8 +324,8 @@ class Database:
             rng = f"±{hi:.4g}" if lo == -hi else f"{lo:g}..{hi:g}"
             n_bad = int((bad.any(axis=1) if a.ndim == 2 else bad).sum())
             raise DataError(f"scenario {name!r}: {at} = {float(a[tuple(idx)]):.4g} {unit} (t = {float(t[i]):.6g} s) "
-                            f"is outside the plausible range {rng} {unit} ({why}); {n_bad} such samples: a damaged "
-                            "database", self.path)
+                            f"is outside the plausible range {rng} {unit} ({why}); {n_bad} such sample"
+                            f"{'s' if n_bad != 1 else ''}: a damaged database", self.path)
 
     def close(self) -> None:
         self._f.close()

@@ -108,6 +108,10 @@ def repair_time(cols: dict[str, np.ndarray], max_fill: int = 3,
     return cols, {"dropped_rows": int((~keep).sum()), "filled_samples": filled}
 
 
+def _rows(n: int) -> str:
+    return f"{n} such row{'s' if n != 1 else ''}"
+
+
 def _repaired(path: Path, need: tuple[str, ...], max_fill: int, ranges: dict[str, tuple[float, str, str]]):
     cols = _read_csv(path, need)
     for c, (lim, unit, why) in ranges.items():
@@ -115,7 +119,7 @@ def _repaired(path: Path, need: tuple[str, ...], max_fill: int, ranges: dict[str
         if bad.any():
             i = int(np.argmax(bad))
             raise DataError(f"{c} = {cols[c][i]:.4g} {unit} in line {i + 2} (time {cols['time'][i]:.6g} s) is outside "
-                            f"the plausible range ±{lim:.4g} {unit} ({why}); {int(bad.sum())} such rows", path)
+                            f"the plausible range ±{lim:.4g} {unit} ({why}); {_rows(int(bad.sum()))} in all", path)
     try:
         return repair_time(cols, max_fill)
     except DataError as e:
