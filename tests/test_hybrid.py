@@ -327,8 +327,9 @@ def test_info_lines_for_both_kinds(tiny, tmp_path, capsys):
     assert main(["info", str(net)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[1] == "estimator paper-network" and "fallback no" in lines and lines[-1].startswith("parameters ")
-    assert main(["export", str(tiny["model"]), "--c", str(tmp_path / "c")]) == 2
-    assert "no C export yet" in capsys.readouterr().err
+    # the C export of the default estimator is tests/test_export_hybrid.py's; ONNX it has not
+    assert main(["export", str(tiny["model"]), "--onnx", str(tmp_path / "m.onnx")]) == 2
+    assert "no ONNX export" in capsys.readouterr().err
 
 
 def test_cli_train_default_path(tiny, tmp_path, capsys):

@@ -12,4 +12,8 @@ chain : filters + features + network chain -> ``margnet_filters.h/.c``, ``margne
 verify : the C chain against Python (``ChainLib``, ``python_chain``, ``verify_chain``) and the
     timing harness (``bench_source``)
 onnx : network -> ONNX graph, checked with onnxruntime
+hybrid : the default estimator (``nn.hybrid.HybridEstimator``) -> ``margnet_hybrid.h/.c`` (+ ``margnet_filters``,
+    and ``margnet_model`` for its CFNN part) (``hybrid_code``)
+hybrid_verify : the C default estimator against Python (``HybridLib``, ``python_hybrid``, ``verify_hybrid``,
+    ``hybrid_scenario``) and its timing harness
 """
