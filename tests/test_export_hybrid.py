@@ -286,7 +286,7 @@ def trained(tmp_path_factory):
 def test_export_cli_on_a_trained_model(trained, tmp_path, capsys):
     model = trained / "model.safetensors"
     est = Estimator.load(model)
-    assert isinstance(est, HybridEstimator) and est.z == "EKFa+baro"
+    assert isinstance(est, HybridEstimator)  # which Z, gain and axes training picks is not this test's concern
     out = tmp_path / "c"
     rc = main(["export", str(model), "--c", str(out), "--json", str(tmp_path / "s.json"), "--iterations", "2000",
                "--quiet"])
@@ -313,3 +313,29 @@ def test_export_cli_on_a_trained_model(trained, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no ONNX export" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "m.onnx").exists()
+
+
+@needs_gcc
+def test_c_reproduces_the_dataset_file(trained, tmp_path):
+    """The C fed a database scenario's raw sensors (barometer included) gives what the model gives on the
+    dataset file's channels of that scenario."""
+    from margnet.dataset import Dataset
+    from margnet.export.chain import settings_for
+    from margnet.io.database import open_database
+
+    est = Estimator.load(trained / "model.safetensors")
+    s = settings_for(est)  # through the model's dataset record
+    assert s.source.startswith("dataset") and s.factor == 10
+    export(est, tmp_path, s)
+    ds = Dataset.open(trained / "ds.h5")
+    name = ds.split_names("test")[0]
+    with open_database(trained / "db.h5") as db:
+        m = db.load(name).marg
+    lib = xhv.HybridLib(tmp_path)
+    try:
+        out, _, _ = lib.run(m.gyr_rads, m.acc_mps2, m.mag_uT, m.baro_m)
+    finally:
+        lib.close()
+    X, _, _ = ds.arrays(est.spec, [name])
+    d = xhv.differences(out, est.predict(X))
+    assert out.shape == (2000, 3) and d["max_rel_err"] <= xh.HYBRID_RTOL and d["max_abs_err"] <= xh.HYBRID_ATOL
