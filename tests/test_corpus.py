@@ -98,14 +98,6 @@ IMU_EST = f"--model {G}/imu.safetensors --out {{o}}/est --no-plot"
 TRAIN = "--arch cfnn1 --hidden 3 --inputs AccGyr --max-epochs 2 --quiet --out {o}/m.safetensors"
 SIM = f"--config {G}/sim.toml --quiet --workers 1 --out {{o}}/db.h5"
 DSB = "--out {o}/ds.h5 --quiet"
-#: reasons of the strict xfails: the fix is in code another engineer is rewriting (cli/dataset.py,
-#: features/compute.py), so these must start passing with that work
-DS_RATE_XFAIL = ("dataset build checks --rate / --decimation / the config's rate_hz and decimation only when they "
-                 "meet the database (ChannelConfig.factor and features.imuf.factor, at build time), so the error "
-                 "names neither the --config file nor the flag; the fix (check them when the config is made, "
-                 "naming the file or the flag) is in features/compute.py and cli/dataset.py")
-DS_FLAG_XFAIL = ("cli/dataset.py turns ChannelConfig's ValueError for --filters into a ConfigError without naming "
-                 "the flag; the fix (name --filters) is in cli/dataset.py")
 SWEEP = "--workers 1 --dashboard ''"
 QR = "{c}/qr/%s"
 FL = "dataset from-logs {c}/qr/%s --out {o}/ds.h5 --quiet"
@@ -380,20 +372,20 @@ CASES: list[Case] = [
     _c("dscfg-rate-inf", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_inf.toml {DSB}", "{c}/cfg/ds_inf.toml",
        "rate_hz"),
     _c("dscfg-rate-7", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_rate7.toml {DSB}", "{c}/cfg/ds_rate7.toml",
-       "6.99301", xfail=DS_RATE_XFAIL),
+       "6.99301"),
     _c("dscfg-antialias", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_antialias.toml {DSB}",
        "{c}/cfg/ds_antialias.toml", "antialias"),
     _c("dscfg-filter-name", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_filter.toml {DSB}",
        "{c}/cfg/ds_filter.toml", "XYZ"),
     _c("dscfg-decimation-0", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_dec0.toml {DSB}",
-       "{c}/cfg/ds_dec0.toml", "decimation", xfail=DS_RATE_XFAIL),
+       "{c}/cfg/ds_dec0.toml", "decimation"),
     _c("dscfg-wrong-type", f"dataset build {G}/db.h5 --config {{c}}/cfg/ds_type.json {DSB}", "{c}/cfg/ds_type.json",
        "rate_hz"),
-    _c("ds-flag-rate-nan", f"dataset build {G}/db.h5 --rate nan {DSB}", "--rate", xfail=DS_RATE_XFAIL),
-    _c("ds-flag-rate-negative", f"dataset build {G}/db.h5 --rate -100 {DSB}", "--rate", xfail=DS_RATE_XFAIL),
-    _c("ds-flag-rate-7", f"dataset build {G}/db.h5 --rate 7 {DSB}", "--rate", "6.99301", xfail=DS_RATE_XFAIL),
-    _c("ds-flag-decimation-0", f"dataset build {G}/db.h5 --decimation 0 {DSB}", "--decimation", xfail=DS_RATE_XFAIL),
-    _c("ds-flag-filters", f"dataset build {G}/db.h5 --filters FOO {DSB}", "--filters", "FOO", xfail=DS_FLAG_XFAIL),
+    _c("ds-flag-rate-nan", f"dataset build {G}/db.h5 --rate nan {DSB}", "--rate"),
+    _c("ds-flag-rate-negative", f"dataset build {G}/db.h5 --rate -100 {DSB}", "--rate"),
+    _c("ds-flag-rate-7", f"dataset build {G}/db.h5 --rate 7 {DSB}", "--rate", "6.99301"),
+    _c("ds-flag-decimation-0", f"dataset build {G}/db.h5 --decimation 0 {DSB}", "--decimation"),
+    _c("ds-flag-filters", f"dataset build {G}/db.h5 --filters FOO {DSB}", "--filters", "FOO"),
     # -- train configs and flags --
     _c("traincfg-unknown-key", f"train {G}/ds.h5 --config {{c}}/cfg/train_unknown.toml {TRAIN}",
        "{c}/cfg/train_unknown.toml", "epoch"),

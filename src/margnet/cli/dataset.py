@@ -49,28 +49,35 @@ def dataset():
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, json_path, quiet):
     """Build the NN dataset from the database DB (1 kHz) into --out."""
-    import dataclasses
-
     from margnet.core.config import load_config
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import DatasetConfig, build_dataset
 
     cfg = load_config(DatasetConfig, config_path) if config_path else DatasetConfig()
-    changes = {}
     if rate_hz is not None and decimation is not None:
         raise ConfigError("give --rate or --decimation, not both")
-    if rate_hz is not None:
-        changes.update(rate_hz=rate_hz, decimation=None)
-    if decimation is not None:
-        changes.update(rate_hz=None, decimation=decimation)
-    if antialias is not None:
-        changes["antialias"] = antialias
+    flags = []  # the flags that set what is checked below, so an error names them
+    for flag, key, value, extra in (("--rate", "rate_hz", rate_hz, {"decimation": None}),
+                                    ("--decimation", "decimation", decimation, {"rate_hz": None}),
+                                    ("--antialias", "antialias", antialias, {})):
+        if value is not None:
+            cfg = _replace(cfg, flag, **{key: value}, **extra)
+            flags.append(flag)
     if filters is not None:
-        changes["filters"] = [] if filters.strip().lower() == "none" else [s.strip() for s in filters.split(",")]
+        names = [] if filters.strip().lower() == "none" else [s.strip() for s in filters.split(",")]
+        cfg = _replace(cfg, "--filters", filters=names)
+    # the rate meets the database's raw rate here, before any work, so the error names its source
+    from margnet.io.database import open_database
+
+    with open_database(db) as d:
+        raw = float(d.attrs["rate_hz"])
     try:
-        cfg = dataclasses.replace(cfg, **changes)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
+        cfg.factor(raw)
+    except ConfigError as e:
+        where = " / ".join(f for f in flags if f in ("--rate", "--decimation"))
+        if where:
+            raise ConfigError(f"{where}: {e}") from None
+        raise ConfigError(str(e), config_path) from None
     with progress(disable=quiet) as bar:
         task = bar.add_task("dataset", total=None, info="")
 
@@ -85,6 +92,16 @@ def build(db, out, rate_hz, decimation, antialias, filters, config_path, seed, j
                + f", {summary['wall_s']:.1f} s")
     if json_path:
         write_json_atomic(json_path, summary)
+
+
+def _replace(cfg, flag: str, **changes):
+    """``cfg`` with ``changes`` from ``flag``; a rejected value is one error naming the flag."""
+    import dataclasses
+
+    try:
+        return dataclasses.replace(cfg, **changes)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{flag}: {e}") from None
 
 
 @dataset.command("from-logs")

@@ -78,6 +78,13 @@ class ChannelConfig:
     filter_config: FilterConfig = field(default_factory=FilterConfig)  # [filter_config.ekf|grd|vqf]
 
     def __post_init__(self):
+        if self.decimation is not None and (isinstance(self.decimation, bool) or int(self.decimation) != self.decimation
+                                            or self.decimation < 1):
+            raise ValueError(f"decimation must be an integer >= 1, got {self.decimation!r}")
+        if self.rate_hz is not None and not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"rate_hz must be a positive number of Hz, got {self.rate_hz!r}")
+        if self.rate_hz is None and self.decimation is None:
+            raise ValueError("give rate_hz or decimation")
         bad = [f for f in self.filters if f not in ALL_FILTERS]
         if bad or len(set(self.filters)) != len(self.filters):
             raise ValueError(f"filters must be distinct names from {', '.join(ALL_FILTERS)}, got {self.filters}")
