@@ -206,7 +206,7 @@ def tiny(tmp_path_factory):
     scns = [_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)]
     write_database(d / "db.h5", scns, config={"test": True}, seed=5, earth_field_uT=EARTH_UT)
     build_dataset(d / "db.h5", d / "ds.h5", DatasetConfig(), seed=1)
-    cfg = HybridConfig(epochs=4, eval_every=2)
+    cfg = HybridConfig(epochs=4, eval_every=2, base="GRDa")  # a fixed base (auto: tests/test_hybrid_finetune.py)
     res = train_default(d / "ds.h5", cfg, seeds=(0, 1))
     model = d / "model.safetensors"
     res.model.save(model)

@@ -18,6 +18,8 @@ from margnet.cli.common import json_option
 def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
     """Per-axis r and median position error after 5, 10, 15 s for MODEL and EKFa, GRDa, VQFa.
 
+    The 6-axis EKF6a, GRD6a, VQF6a rows are added where the dataset has those channels.
+
     Every method is integrated from the true initial state over the same windows. The
     ``<filter>+bias`` rows are the plain filters with the default estimator's bias handling
     (hover calibration, and barometer fusion for Z where the dataset has a Baro channel), so
@@ -32,7 +34,7 @@ def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
     from margnet.dataset import Dataset
     from margnet.features import channels as ch
     from margnet.features.bias import BaroConfig, BiasConfig, correct_channels
-    from margnet.metrics.evaluate import evaluate_dataset, format_rows
+    from margnet.metrics.evaluate import FILTER_BASELINES, evaluate_dataset, format_rows
     from margnet.metrics.integration import WindowConfig
     from margnet.nn import Estimator
 
@@ -46,8 +48,10 @@ def evaluate(dataset_path, model_path, split, n_windows, seed, json_path):
     def handled(sc, name, a):
         return correct_channels(sc, name, ds.rate_hz, bias, baro)
 
+    # the 6-axis filters' rows where the dataset has them (magnetometer-free datasets: real flights)
+    baselines = (*FILTER_BASELINES, "EKF6a", "GRD6a", "VQF6a")
     ev = evaluate_dataset(ds, est.predict, est.spec, split, WindowConfig(n_windows=n_windows, seed=seed),
-                          corrected={"+bias": handled})
+                          baselines=baselines, corrected={"+bias": handled})
     for line in format_rows(ev):
         click.echo(line)
     if json_path:

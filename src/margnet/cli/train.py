@@ -14,10 +14,12 @@ def _fmt_r(r: dict) -> str:
 
 
 PAPER_ONLY = ("--trainer", "--init", "--no-scaling", "--device", "--max-time")
+#: ``--init`` values that name an initialisation scheme of a paper network; any other value is a model file.
+INIT_SCHEMES = ("nguyen-widrow", "glorot")
 
 
 @click.command("train")
-@click.argument("dataset_path", metavar="DATASET", type=click.Path(dir_okay=False))
+@click.argument("dataset_paths", metavar="DATASET...", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--arch", type=click.Choice(["cfnn1", "cfnn2", "ftdnn"]), default=None,
               help="A paper network: cascade-forward with 1 / 2 hidden layers, or focused time-delay "
                    "(default cfnn2 when --inputs or --hidden is given).")
@@ -33,8 +35,20 @@ PAPER_ONLY = ("--trainer", "--init", "--no-scaling", "--device", "--max-time")
 @click.option("--max-epochs", type=click.IntRange(min=1), default=None,
               help="Epoch limit of the trainer (the default estimator: its fixed number of epochs, 40).")
 @click.option("--max-time", "max_time", type=float, default=None, help="Paper network: time limit per network, s.")
-@click.option("--init", "init", type=click.Choice(["nguyen-widrow", "glorot"]), default=None,
-              help="Paper network: initial weights (default nguyen-widrow, MATLAB initnw).")
+@click.option("--init", "init", default=None, metavar="MODEL|SCHEME",
+              help="A trained model file to fine-tune (continue training from; either kind, its inputs kept), "
+                   "or for a new paper network the initial weights: nguyen-widrow (default, MATLAB initnw) "
+                   "or glorot.")
+@click.option("--no-mag", "no_mag", is_flag=True,
+              help="Default estimator without any magnetometer input: 6-axis bases only (EKF6a, GRD6a, VQF6a); "
+                   "the dataset needs those channels.")
+@click.option("--no-baro", "no_baro", is_flag=True,
+              help="Default estimator: do not read the barometer even where the dataset has one (a model for "
+                   "vehicles that log none).")
+@click.option("--validation", "validation_path", type=click.Path(dir_okay=False), default=None, metavar="DATASET",
+              help="Select the model on this dataset's validation split and score its splits, instead of the first "
+                   "DATASET's; then every DATASET's train split trains (e.g. the simulator's data, selected on the "
+                   "target vehicle's real flights).")
 @click.option("--no-scaling", is_flag=True, help="Paper network: switch off mapminmax / removeconstantrows.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None,
               help="Paper network: torch device (default: LM auto, fast cpu).")
@@ -44,12 +58,13 @@ PAPER_ONLY = ("--trainer", "--init", "--no-scaling", "--device", "--max-time")
 @click.option("--out", "out", type=OutputFile(keep=True), required=True, help="Model file (.safetensors).")
 @json_option
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling, device,
-          config_path, out, json_path, quiet):
+def train(dataset_paths, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_mag, no_baro,
+          validation_path, no_scaling, device, config_path, out, json_path, quiet):
     """Train the default estimator, or with --arch/--inputs/--hidden a paper network, and write --out.
 
-    Without --arch, --inputs and --hidden: the default estimator (docs/nn.md): the GRD filter's
-    acceleration with causal bias handling and a per-axis linear causal correction (plus a small
+    Without --arch, --inputs and --hidden: the default estimator (docs/nn.md): a filter's
+    acceleration (the base: chosen among the dataset's filters by validation, 6-axis only with
+    --no-mag) with causal bias handling and a per-axis linear causal correction (plus a small
     CFNN2 only where it passes a validation gate), Z fused with the barometer where the dataset
     has one, selected by validation position error over --repeats seeds (default 3); per-axis
     fallback to the bias-handled filter. Prints r and position error per split; --json writes
@@ -59,26 +74,74 @@ def train(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, 
     A paper network prints r (X, Y, Z, A) per split, the parameter count and FLOPs; with --json
     also writes ``{"r": {split: {X, Y, Z, A}}, "parameters", "flops_per_sample", "wall_s",
     "epochs", "stopped"}`` (with --repeats N: "r" is the mean, plus "r_sd", "seeds", "runs").
+
+    --init MODEL fine-tunes: training continues from MODEL (the default estimator: its base,
+    linear weights, CFNN and settings; a paper network: its weights, scaling, architecture and
+    inputs). Several DATASETs mix data: every DATASET's train split is trained on, the FIRST
+    one's validation split selects the model and its splits are scored (e.g. real flights first,
+    then the simulator's dataset); --validation DATASET selects and scores on another one.
     """
     import math
+    from pathlib import Path
 
     from margnet.core.errors import ConfigError
 
     if max_time is not None and not (math.isfinite(max_time) and max_time > 0):
         raise ConfigError(f"--max-time: must be a positive, finite number of seconds, got {max_time:g}")
-    if arch is None and spec is None and hidden is None:
-        given = [name for name, v in zip(PAPER_ONLY, (trainer, init, no_scaling or None, device, max_time),
+    scheme, model = None, None
+    if init is not None:
+        if init in INIT_SCHEMES:
+            scheme = init
+        elif Path(init).is_file():
+            from margnet.nn import Estimator
+
+            model = Estimator.load(init)
+        else:
+            raise ConfigError(f"--init: {init!r} is neither a model file nor a weight initialisation "
+                              f"({', '.join(INIT_SCHEMES)})")
+    paper = arch is not None or spec is not None or hidden is not None
+    if model is not None and model.kind == "hybrid" and paper:
+        raise ConfigError(f"--init {init}: the default estimator; --arch / --inputs / --hidden apply to the "
+                          "paper's networks")
+    if model is not None and model.kind != "hybrid":
+        paper = True
+    if not paper:
+        given = [name for name, v in zip(PAPER_ONLY, (trainer, scheme, no_scaling or None, device, max_time),
                                          strict=True) if v is not None]
         if given:
             raise ConfigError(f"{given[0]} applies to the paper's networks: add --arch, --inputs or --hidden "
                               "(without them margnet train fits the default estimator)")
-        _train_default(dataset_path, seed, repeats or 3, max_epochs, config_path, out, json_path, quiet)
+        _train_default(list(dataset_paths), seed, repeats or 3, max_epochs, config_path, out, json_path, quiet,
+                       no_mag=no_mag, no_baro=no_baro, init=model, validation=validation_path)
         return
-    _train_network(dataset_path, arch, hidden, spec or "AccGyrMagGRDeIMUf", trainer, seed, repeats or 1, max_epochs,
-                   max_time, init, no_scaling, device, config_path, out, json_path, quiet)
+    if no_baro:
+        raise ConfigError("--no-baro applies to the default estimator; a paper network reads Baro only when "
+                          "--inputs names it")
+    if model is not None:
+        for flag, given, own in (("--arch", arch, model.arch.name), ("--hidden", hidden, model.arch.hidden[0]),
+                                 ("--inputs", spec, model.spec)):
+            if given is not None and given != own:
+                raise ConfigError(f"{flag} {given}: --init {init} keeps its {flag[2:]} ({own})")
+        if scheme is None and no_scaling:
+            raise ConfigError(f"--no-scaling: --init {init} keeps the model's scaling")
+        spec = model.spec
+    if no_mag:
+        from margnet.features import channels as ch
+
+        if spec is None:
+            raise ConfigError("--no-mag with a paper network needs --inputs naming magnetometer-free channels "
+                              "(e.g. AccGyrVQF6aIMUf)")
+        bad = [t for t in ch.parse(spec) if ch.needs_mag(t)]
+        if bad:
+            raise ConfigError(f"--no-mag: the inputs {spec} read {bad[0]}, a magnetometer channel (use the 6-axis "
+                              "EKF6*, GRD6*, VQF6* tokens)")
+    _train_network(list(dataset_paths), arch, hidden, spec or "AccGyrMagGRDeIMUf", trainer, seed, repeats or 1,
+                   max_epochs, max_time, scheme, no_scaling, device, config_path, out, json_path, quiet, model,
+                   validation_path)
 
 
-def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, json_path, quiet):
+def _train_default(dataset_paths, seed, repeats, max_epochs, config_path, out, json_path, quiet, *, no_mag=False,
+                   no_baro=False, init=None, validation=None):
     import dataclasses
 
     from margnet.core.config import load_config
@@ -87,8 +150,15 @@ def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, js
     from margnet.real.default import train_default
 
     cfg = load_config(HybridConfig, config_path) if config_path else HybridConfig()
+    changes = {}
     if max_epochs is not None:
-        cfg = dataclasses.replace(cfg, epochs=max_epochs)
+        changes["epochs"] = max_epochs
+    if no_mag:
+        changes["no_mag"] = True
+    if no_baro:
+        changes["use_baro"] = False
+    if changes:
+        cfg = dataclasses.replace(cfg, **changes)
     seeds = list(range(seed, seed + repeats))
     with progress(disable=quiet) as bar:
         tasks = {s: bar.add_task(f"default estimator seed {s}", total=cfg.epochs, info="") for s in seeds}
@@ -96,7 +166,8 @@ def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, js
         def step(rec):
             bar.update(tasks[rec["seed"]], completed=rec["epoch"], info=f"loss {rec['loss']:.4g}")
 
-        res = train_default(dataset_path, cfg, seeds, callback=step)
+        res = train_default(dataset_paths[0], cfg, seeds, callback=step, init=init, mix=dataset_paths[1:],
+                            validation=validation)
     est = res.model
     est.save(out)
     for split in SPLITS:
@@ -104,6 +175,13 @@ def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, js
     for split in SPLITS:
         pe = res.pos_err_m[split]
         click.echo(f"pos_err_m {split:<10} " + "  ".join(f"{h} s {'/'.join(f'{v:.2f}' for v in pe[h])}" for h in pe))
+    sel = res.fit.selection.get("base")
+    if sel is not None and sel["mode"] == "auto":
+        click.echo(f"base {sel['chosen']} (auto, ridge-start validation score: "
+                   + ", ".join(f"{b} {c['score']:.3f}" for b, c in sel["candidates"].items()) + ")")
+    elif init is not None:
+        click.echo(f"init {init.path}: base {est.plan.base}, start score (per axis) "
+                   + " ".join(f"{v:.3f}" for v in res.fit.selection["init"]))
     for run in res.runs:
         click.echo(f"seed {run['seed']}: validation score {run['score']:.3f} (per axis "
                    f"{' '.join(f'{v:.3f}' for v in run['axis_scores'])}), gain {run['gain']:g}, "
@@ -116,14 +194,17 @@ def _train_default(dataset_path, seed, repeats, max_epochs, config_path, out, js
         write_json_atomic(json_path, res.summary())
 
 
-def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling,
-                   device, config_path, out, json_path, quiet):
+def _train_network(dataset_paths, arch, hidden, spec, trainer, seed, repeats, max_epochs, max_time, init, no_scaling,
+                   device, config_path, out, json_path, quiet, model=None, validation_path=None):
+    from pathlib import Path
+
     from margnet.core.config import load_config
     from margnet.core.errors import DataError
     from margnet.core.provenance import write_json_atomic
     from margnet.dataset import Dataset
     from margnet.features import channels as ch
     from margnet.nn import TrainConfig, configure, train_repeats
+    from margnet.nn.training import stack_tables
 
     cfg = load_config(TrainConfig, config_path) if config_path else TrainConfig()
     changes = {k: v for k, v in (("arch", arch), ("hidden", hidden), ("trainer", trainer), ("init", init),
@@ -131,13 +212,29 @@ def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max
                if v is not None}
     if no_scaling:
         changes.update(scaling=False, remove_constant=False)
+    if model is not None:
+        changes.update(arch=model.arch.name, hidden=int(model.arch.hidden[0]))
     cfg = configure(cfg, **changes)
     ch.columns(spec)  # a bad spec fails before the dataset is read
-    ds = Dataset.open(dataset_path)
-    data = {s: ds.table(spec, s) for s in SPLITS}
-    for s in ("train", "validation"):  # the test split is only scored, so it may be empty
-        if data[s].X.shape[0] == 0:
-            raise DataError(f"split {s!r} holds no samples", dataset_path)
+    sets = [Dataset.open(p) for p in dataset_paths]
+    sel = sets[0] if validation_path is None else Dataset.open(validation_path)
+    if model is not None:
+        for d in [*sets, sel]:
+            missing = [t for t in ch.parse(spec) if t not in d.tokens]
+            if missing:
+                raise DataError(f"--init: the model reads {spec}, the dataset lacks channel {missing[0]!r} "
+                                f"(has {' '.join(d.tokens)})", d.path)
+    data = {s: sel.table(spec, s) for s in ("validation", "test")}
+    parts = [d.table(spec, "train") for d in sets]
+    for d, t in [(sel, data["validation"]), *zip(sets, parts, strict=True)]:  # test is only scored: may be empty
+        if t.X.shape[0] == 0:
+            raise DataError(f"split {t.split!r} holds no samples", d.path)
+    if len(parts) > 1 or validation_path is not None:
+        prefixes = [("" if i == 0 and validation_path is None else Path(d.path).name + ":")
+                    for i, d in enumerate(sets)]
+        data["train"] = stack_tables(parts, prefixes, source=sel.provenance())
+    else:
+        data["train"] = parts[0]
     limit = getattr(cfg, cfg.trainer).epochs
     with progress(disable=quiet) as bar:
 
@@ -157,7 +254,11 @@ def _train_network(dataset_path, arch, hidden, spec, trainer, seed, repeats, max
                           f"{run.wall_s:.1f} s")
 
         runs = train_repeats(data["train"], data["validation"], cfg, test=data["test"], seed=seed, repeats=repeats,
-                             make_callback=make_callback, on_run=on_run)
+                             make_callback=make_callback, on_run=on_run, init=model)
+    if len(sets) > 1 or validation_path is not None:
+        mixed = [d.provenance().to_meta() for d in (sets if validation_path is not None else sets[1:])]
+        for run in runs.runs:
+            run.model.meta["training"]["mix"] = mixed
     est, chosen = runs.model, runs.best
     est.save(out)
     mean, sd = runs.mean, runs.sd

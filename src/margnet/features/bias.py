@@ -40,6 +40,7 @@ from scipy.signal import lfilter
 
 from margnet.core.errors import ConfigError, DataError, check_finite
 from margnet.core.frames import GRAVITY_MPS2, quat_to_matrix
+from margnet.features.channels import filter_of, quat_token
 
 
 @dataclass
@@ -395,7 +396,8 @@ def correct_channels(channels, token: str, rate_hz: float, bias: BiasConfig | No
         ``Acc``, ``Gyr`` (N, 3), the filter's quaternion ``<F>q`` (N, 4) and, for baro fusion,
         ``Baro`` (N, 1) m; e.g. ``Dataset.scenario(name)`` or :func:`record_channels` output.
     token : str
-        The filter acceleration channel, e.g. ``"GRDa"`` (its attitude is ``GRDq``).
+        The filter acceleration channel, e.g. ``"GRDa"`` (its attitude is ``GRDq``) or the 6-axis
+        ``"GRD6a"`` (``GRD6q``): :func:`margnet.features.channels.quat_token`.
     rate_hz : float
         NN rate (Hz).
     bias : BiasConfig
@@ -410,13 +412,14 @@ def correct_channels(channels, token: str, rate_hz: float, bias: BiasConfig | No
     ndarray, shape (N, 3)
         The corrected world-frame acceleration (m/s^2).
     """
-    if len(token) != 4 or token[3] != "a":
-        raise ConfigError(f"bias handling needs a filter acceleration token such as GRDa, got {token!r}")
-    for need in ("Acc", "Gyr", token[:3] + "q"):
+    if filter_of(token) is None or not token.endswith("a"):
+        raise ConfigError(f"bias handling needs a filter acceleration token such as GRDa or GRD6a, got {token!r}")
+    q = quat_token(token)
+    for need in ("Acc", "Gyr", q):
         if need not in channels:
             raise DataError(f"bias handling of {token}: channel {need!r} is missing")
     a = channels[token] if acc_world_mps2 is None else acc_world_mps2
-    out, _, _ = bias_correct(a, channels[token[:3] + "q"], channels["Acc"], channels["Gyr"], rate_hz, bias)
+    out, _, _ = bias_correct(a, channels[q], channels["Acc"], channels["Gyr"], rate_hz, bias)
     if baro is not None and "Baro" in channels:
         out[:, 2] = baro_fuse_z(out[:, 2], np.asarray(channels["Baro"])[:, 0], rate_hz, baro)[0]
     return out

@@ -6,9 +6,12 @@ without ``--arch``); it is used like :class:`margnet.nn.Estimator` (``spec``, ``
 one for its model files. Per scenario segment, everything causal (sample ``k`` uses samples
 ``<= k``), at the NN rate ``rate_hz``:
 
-* **base** ``a0``: the base filter's acceleration (``GRDa``) after the causal bias handler
+* **base** ``a0``: the base filter's acceleration after the causal bias handler
   (:func:`margnet.features.bias.bias_correct`: hover / pre-flight calibration when the record
-  starts still, else nothing);
+  starts still, else nothing); the base is one of ``GRDa``, ``EKFa``, ``VQFa`` or, without a
+  magnetometer (``no_mag``, or a dataset without ``Mag``), ``GRD6a``, ``EKF6a``, ``VQF6a``, chosen
+  on validation by default (``base="auto"``, :func:`base_candidates`; ``GRDa`` on the simulator's
+  datasets); its attitude is :func:`margnet.features.channels.quat_token` of it;
 * **linear path**, per axis ``j``: ``a_j = a0_j + w_j . [a0_j, EMA_tau1(a0_j), ..., EMA_tau4(a0_j)]``
   (``taus_s`` 0.25, 1, 4, 16 s; ``W`` is (3, 5): 15 weights, no intercept, every feature zero-mean).
   It undoes the filter's tilt-following of sustained accelerations (an error ~ ``-LP(a)``);
@@ -17,9 +20,10 @@ one for its model files. Per scenario segment, everything causal (sample ``k`` u
   (the EMA bank, the body z axis in the world from the base quaternion, the world-frame gyro and
   the 1-s EMA of its magnitude per axis, IMUf, the other filters' accelerations minus the base's),
   added with the output gain ``gain``;
-* **Z with a barometer**: the Z filter's acceleration (``EKFa``), bias-handled, fused with ``Baro``
-  by the 3-state Kalman filter, returning its effective acceleration with the correction low-passed
-  (:func:`margnet.features.bias.baro_fuse_z`, ``output="effective"``);
+* **Z with a barometer**: the Z filter's acceleration (``EKFa``; ``EKF6a`` for a 6-axis base),
+  bias-handled, fused with ``Baro`` by the 3-state Kalman filter, returning its effective
+  acceleration with the correction low-passed (:func:`margnet.features.bias.baro_fuse_z`,
+  ``output="effective"``);
 * **per-axis fallback**: an axis marked ``"fallback"`` outputs the bias-handled base ``a0_j``.
 
 Model file (one ``.safetensors``, float64 tensors, no pickle; :mod:`margnet.nn.modelfile`):
@@ -28,7 +32,8 @@ Model file (one ``.safetensors``, float64 tensors, no pickle; :mod:`margnet.nn.m
 ``LW3_2`` (3, H), ``b3`` (3,). The ``"margnet"`` JSON entry holds ``estimator`` (kind, base, z,
 gain, axes, fallback, bias, baro, taus_s, cfnn, selection), ``spec``, ``columns``, ``n_in``,
 ``rate_hz``, ``tensors``, ``parameters``, ``flops_per_sample``, ``dataset``, ``training``,
-``metrics``, ``code_version``. The trainer is :mod:`margnet.nn.hybrid_train`.
+``metrics``, ``code_version``. The trainer is :mod:`margnet.nn.hybrid_train`, the file checks
+:mod:`margnet.nn.hybrid_file`.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from typing import Literal
 
 import numpy as np
 
-from margnet.core.config import from_dict, to_dict
+from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError, ModelFileError, check_finite
 from margnet.core.frames import quat_to_matrix
 from margnet.features import channels as ch
@@ -47,7 +52,12 @@ from margnet.features.bias import BaroConfig, BiasConfig, baro_fuse_z, bias_corr
 
 KIND = "hybrid"
 AXES = ("X", "Y", "Z")
-FILTER_ACC = ("GRDa", "EKFa", "VQFa")
+#: The 9-axis filters' accelerations, in the order ``base = "auto"`` prefers them on ties.
+FILTER_ACC9 = ("GRDa", "EKFa", "VQFa")
+#: The magnetometer-free (6-axis) filters' accelerations, same order.
+FILTER_ACC6 = ("GRD6a", "EKF6a", "VQF6a")
+#: Every filter acceleration a hybrid model may read as its base, Z filter or CFNN input.
+FILTER_ACC = FILTER_ACC9 + FILTER_ACC6
 #: Parameter and FLOP budget of the default estimator (the paper's CFNN2H34: 2567 / 5449).
 BUDGET_PARAMETERS = 2567
 BUDGET_FLOPS = 5500
@@ -74,7 +84,14 @@ class HybridConfig:
 
     Attributes
     ----------
-    base, z_filter : filter acceleration tokens of the X/Y base and of the barometric Z path
+    base : filter acceleration token of the base (``GRDa``, ``EKFa``, ``VQFa``, ``GRD6a``, ``EKF6a``,
+        ``VQF6a``), or ``"auto"``: among the filters the dataset carries (the 9-axis ones when it has
+        ``Mag``, else -- and always with ``no_mag`` -- the 6-axis ones), the one whose closed-form ridge
+        start scores best on validation (:func:`base_candidates`, ``nn.hybrid_train``)
+    z_filter : filter acceleration of the barometric Z path; ``"auto"``: the EKF of the base's kind
+        (``EKFa`` for a 9-axis base, ``EKF6a`` for a 6-axis one)
+    no_mag : read no magnetometer channel at all (``Mag`` and the 9-axis filters): 6-axis bases,
+        Z filter and CFNN inputs only (``margnet train --no-mag``)
     taus_s : EMA time constants of the linear path's bank (s)
     hidden : CFNN2 neurons per hidden layer (0: linear path only)
     use_baro : fuse ``Baro`` into Z where the dataset has it
@@ -91,8 +108,9 @@ class HybridConfig:
     gate : a gain > 0 must lower the validation score by this fraction relative to gain 0
     """
 
-    base: Literal["GRDa", "EKFa", "VQFa"] = "GRDa"
-    z_filter: Literal["EKFa", "GRDa", "VQFa"] = "EKFa"
+    base: Literal["auto", "GRDa", "EKFa", "VQFa", "GRD6a", "EKF6a", "VQF6a"] = "auto"
+    z_filter: Literal["auto", "EKFa", "GRDa", "VQFa", "EKF6a", "GRD6a", "VQF6a"] = "auto"
+    no_mag: bool = False
     taus_s: tuple[float, ...] = (0.25, 1.0, 4.0, 16.0)
     hidden: int = 12
     use_baro: bool = True
@@ -129,8 +147,14 @@ class HybridConfig:
             raise ConfigError(f"hybrid gains must lie in [0, 1] and include 0, got {self.gains!r}")
         if any(not (np.isfinite(b) and b > 0) for b in self.box_s):
             raise ConfigError(f"hybrid box_s must be positive, got {self.box_s!r}")
-        worst = Plan(self.base, self.z_filter, tuple(self.taus_s), True, tuple(a for a in FILTER_ACC
-                                                                                 if a != self.base))
+        if self.no_mag:
+            bad = [t for t in (self.base, self.z_filter) if t != "auto" and ch.needs_mag(t)]
+            if bad:
+                raise ConfigError(f"hybrid no_mag: {bad[0]} needs a magnetometer; use a 6-axis filter "
+                                  f"({', '.join(FILTER_ACC6)}) or 'auto'")
+        b = "GRDa" if self.base == "auto" else self.base
+        worst = Plan(b, z_filter_for(b, self.z_filter), tuple(self.taus_s), True,
+                     tuple(a for a in family(b) if a != b))
         p, f = budget(worst, self.hidden)
         if p > BUDGET_PARAMETERS or f > BUDGET_FLOPS:
             raise ConfigError(f"hybrid hidden={self.hidden} needs {p} parameters / {f} FLOPs per sample, over "
@@ -153,9 +177,9 @@ class Plan:
 
     def tokens(self, cfnn: bool) -> list[str]:
         """Channel tokens in spec order."""
-        toks = ["Acc", "Gyr"] + (["IMUf"] if cfnn else []) + [self.base[:3] + "q", self.base]
+        toks = ["Acc", "Gyr"] + (["IMUf"] if cfnn else []) + [ch.quat_token(self.base), self.base]
         if self.baro:
-            toks += [self.z_filter[:3] + "q", self.z_filter]
+            toks += [ch.quat_token(self.z_filter), self.z_filter]
         if cfnn:
             toks += list(self.others)
         if self.baro:
@@ -172,18 +196,72 @@ class Plan:
         return names
 
 
-def plan_for(tokens, cfg: HybridConfig) -> Plan:
-    """The plan a dataset with channel ``tokens`` allows (DataError naming what the base needs)."""
+def six_axis(token: str) -> bool:
+    """True for a 6-axis (magnetometer-free) filter token such as ``GRD6a``."""
+    f = ch.filter_of(token)
+    return f is not None and f.endswith("6")
+
+
+def family(token: str) -> tuple[str, ...]:
+    """The filter accelerations of ``token``'s kind: :data:`FILTER_ACC6` for a 6-axis one, else :data:`FILTER_ACC9`."""
+    return FILTER_ACC6 if six_axis(token) else FILTER_ACC9
+
+
+def z_filter_for(base: str, z_filter: str = "auto") -> str:
+    """The barometric Z path's filter: ``z_filter``, or for ``"auto"`` the EKF of the base's kind."""
+    if z_filter != "auto":
+        return z_filter
+    return "EKF6a" if six_axis(base) else "EKFa"
+
+
+NO_SIX_AXIS = ("the dataset has no 6-axis filter channels (EKF6a, GRD6a, VQF6a with their quaternions); build "
+               "one with: margnet dataset build DB --filters EKF,GRD,VQF,EKF6,GRD6,VQF6 (or margnet dataset "
+               "from-logs ... --filters EKF6,GRD6,VQF6)")
+
+
+def base_candidates(tokens, cfg: HybridConfig) -> list[str]:
+    """Bases the dataset (channel ``tokens``) allows: ``[cfg.base]``, or for ``"auto"`` every filter of the
+    kind it carries (9-axis with ``Mag``, else -- and with ``no_mag`` -- 6-axis) with its quaternion, in
+    :data:`FILTER_ACC9` / :data:`FILTER_ACC6` order. DataError when there is none."""
     toks = set(tokens)
-    need = ["Acc", "Gyr", cfg.base[:3] + "q", cfg.base]
+
+    def have(b):
+        return b in toks and ch.quat_token(b) in toks
+
+    if cfg.base != "auto":
+        return [cfg.base]
+    six = [b for b in FILTER_ACC6 if have(b)]
+    if cfg.no_mag:
+        if not six:
+            raise DataError(f"--no-mag: {NO_SIX_AXIS} (has {' '.join(tokens)})")
+        return six
+    nine = [b for b in FILTER_ACC9 if have(b)]
+    out = nine if ("Mag" in toks and nine) else (six or nine)
+    if not out:
+        raise DataError("the default estimator needs a filter's acceleration and quaternion (GRDa + GRDq, ..., "
+                        f"or a 6-axis GRD6a + GRD6q, ...), the dataset has {' '.join(tokens)}")
+    return out
+
+
+def plan_for(tokens, cfg: HybridConfig, base: str | None = None) -> Plan:
+    """The plan a dataset with channel ``tokens`` allows for ``base`` (default: ``cfg.base``, or the first
+    of :func:`base_candidates` for ``"auto"``); DataError naming what the base needs."""
+    base = base or base_candidates(tokens, cfg)[0]
+    if cfg.no_mag and ch.needs_mag(base):
+        raise ConfigError(f"--no-mag: the base {base} needs a magnetometer (use one of {', '.join(FILTER_ACC6)})")
+    toks = set(tokens)
+    need = ["Acc", "Gyr", ch.quat_token(base), base]
     if cfg.hidden:
         need.append("IMUf")
     missing = [t for t in need if t not in toks]
     if missing:
-        raise DataError(f"the default estimator needs channel {missing[0]!r} (has {' '.join(tokens)})")
-    baro = cfg.use_baro and {"Baro", cfg.z_filter, cfg.z_filter[:3] + "q"} <= toks
-    others = tuple(a for a in FILTER_ACC if a != cfg.base and a in toks)
-    return Plan(cfg.base, cfg.z_filter, tuple(float(t) for t in cfg.taus_s), baro, others)
+        extra = f"; {NO_SIX_AXIS}" if cfg.no_mag and six_axis(missing[0]) else ""
+        raise DataError(f"the default estimator needs channel {missing[0]!r} (has {' '.join(tokens)}){extra}")
+    zf = z_filter_for(base, cfg.z_filter)
+    baro = (cfg.use_baro and {"Baro", zf, ch.quat_token(zf)} <= toks
+            and not (cfg.no_mag and ch.needs_mag(zf)))
+    others = tuple(a for a in family(base) if a != base and a in toks)
+    return Plan(base, zf, tuple(float(t) for t in cfg.taus_s), baro, others)
 
 
 def budget(plan: Plan, hidden: int) -> tuple[int, int]:
@@ -247,7 +325,7 @@ def derive(chans: dict[str, np.ndarray], plan: Plan, rate_hz: float, bias: BiasC
            cfnn: bool) -> Derived:
     """Features of one continuous segment from its channels (token -> (N, k) array)."""
     acc, gyr = chans["Acc"], chans["Gyr"]
-    qb = chans[plan.base[:3] + "q"]
+    qb = chans[ch.quat_token(plan.base)]
     a0 = bias_correct(chans[plan.base], qb, acc, gyr, rate_hz, bias)[0]
     bank = ema_bank(a0, plan.taus_s, rate_hz)
     nn = None
@@ -259,7 +337,8 @@ def derive(chans: dict[str, np.ndarray], plan: Plan, rate_hz: float, bias: BiasC
         nn = np.concatenate(cols, axis=1)
     zb = None
     if plan.baro:
-        za = bias_correct(chans[plan.z_filter], chans[plan.z_filter[:3] + "q"], acc, gyr, rate_hz, bias)[0][:, 2]
+        za = bias_correct(chans[plan.z_filter], chans[ch.quat_token(plan.z_filter)], acc, gyr, rate_hz,
+                          bias)[0][:, 2]
         zb = baro_fuse_z(za, chans["Baro"][:, 0], rate_hz, baro)[0]
     return Derived(a0, bank, nn, zb)
 
@@ -454,8 +533,10 @@ class HybridEstimator:
     @classmethod
     def from_file(cls, tensors: dict[str, np.ndarray], meta: dict, path=None) -> HybridEstimator:
         """Check a hybrid model file's metadata against its tensors; one ModelFileError line on any mismatch."""
+        from margnet.nn.hybrid_file import check_file  # the checks of every entry
+
         try:
-            est = _from_file(cls, tensors, meta)
+            est = check_file(cls, tensors, meta)
         except ModelFileError as e:
             raise ModelFileError(str(e), path) from None
         except (KeyError, TypeError, ValueError, AttributeError, ConfigError, DataError) as e:
@@ -463,79 +544,3 @@ class HybridEstimator:
                                  path) from None
         est.path = None if path is None else Path(path)
         return est
-
-
-def _from_file(cls, tensors: dict, meta: dict) -> HybridEstimator:
-    e = meta["estimator"]
-    if e.get("kind") != KIND:
-        raise ModelFileError(f"estimator kind {e.get('kind')!r} is not {KIND!r}")
-    base, z = e["base"], e["z"]
-    if base not in FILTER_ACC:
-        raise ModelFileError(f"estimator base {base!r} is not one of {', '.join(FILTER_ACC)}")
-    baro_on = z != "learned"
-    z_filter = z.split("+")[0] if baro_on else "EKFa"
-    if baro_on and (z_filter not in FILTER_ACC or z != f"{z_filter}+baro"):
-        raise ModelFileError(f"estimator z {z!r} is neither 'learned' nor '<filter>+baro'")
-    axes = {ax: e["axes"][ax] for ax in AXES}
-    if set(e["axes"]) != set(AXES) or any(v not in ("corrected", "fallback") for v in axes.values()):
-        raise ModelFileError(f"estimator axes {e['axes']} must map X, Y, Z to corrected or fallback")
-    if bool(e["fallback"]) != all(v == "fallback" for v in axes.values()):
-        raise ModelFileError(f"estimator fallback {e['fallback']} disagrees with its axes {axes}")
-    gain = float(e["gain"])
-    if not 0 <= gain <= 1:
-        raise ModelFileError(f"estimator gain {gain} is outside [0, 1]")
-    bias = from_dict(BiasConfig, e["bias"], "estimator.bias")
-    baro = from_dict(BaroConfig, e["baro"], "estimator.baro") if baro_on else _baro_default()
-    taus = tuple(float(t) for t in e["taus_s"])
-    if not taus or any(not (np.isfinite(t) and t > 0) for t in taus):
-        raise ModelFileError(f"estimator taus_s {taus} must be positive")
-    others = tuple(e["others"])
-    if any(o not in FILTER_ACC or o == base for o in others):
-        raise ModelFileError(f"estimator others {others} must be filter accelerations other than {base}")
-    plan = Plan(base, z_filter, taus, baro_on, others)
-    spec = meta["spec"]
-    try:
-        cols = ch.columns(spec)
-    except ConfigError as err:
-        raise ModelFileError(f"model channel spec is invalid ({err})") from None
-    cfnn_meta = e.get("cfnn")
-    want_toks = plan.tokens(cfnn_meta is not None)
-    if ch.parse(spec) != want_toks or ch.skipped(spec):
-        raise ModelFileError(f"spec {spec!r} is not the one the estimator reads ({''.join(want_toks)})")
-    if meta.get("columns") != cols or int(meta["n_in"]) != len(cols):
-        raise ModelFileError(f"metadata columns / n_in do not match the spec {spec!r}")
-    rate = float(meta["rate_hz"])
-    if not (np.isfinite(rate) and rate > 0):
-        raise ModelFileError(f"rate_hz {rate} must be positive")
-    d = len(plan.nn_inputs())
-    expected = {"lin_W": (3, plan.k)}
-    h = 0
-    if cfnn_meta is not None:
-        h = int(cfnn_meta["hidden"])
-        if h < 1 or list(cfnn_meta["inputs"]) != plan.nn_inputs():
-            raise ModelFileError("estimator cfnn entry does not match the plan's inputs")
-        expected.update({"nn_mu": (d,), "nn_sd": (d,), "IW1": (h, d), "b1": (h,), "IW2": (h, d), "LW2_1": (h, h),
-                         "b2": (h,), "IW3": (3, d), "LW3_1": (3, h), "LW3_2": (3, h), "b3": (3,)})
-    if set(tensors) != set(expected):
-        raise ModelFileError(f"tensors {sorted(tensors)} do not match the estimator (expected {sorted(expected)})")
-    declared = {k: tuple(v) for k, v in meta.get("tensors", {}).items()}
-    for k, shape in expected.items():
-        t = tensors[k]
-        if tuple(t.shape) != shape or declared.get(k) != shape:
-            raise ModelFileError(f"tensor {k} has shape {tuple(t.shape)} (metadata {declared.get(k)}), "
-                                 f"the estimator needs {shape}")
-        if t.dtype != np.float64:
-            raise ModelFileError(f"tensor {k} is {t.dtype}, expected float64")
-        if not np.all(np.isfinite(t)):
-            raise ModelFileError(f"tensor {k} holds non-finite values")
-    if cfnn_meta is not None and np.any(tensors["nn_sd"] <= 0):
-        raise ModelFileError("tensor nn_sd must be positive")
-    cfnn = None if cfnn_meta is None else {k: tensors[k] for k in CFNN_TENSORS}
-    known = {"estimator", "spec", "columns", "n_in", "n_out", "outputs", "output_unit", "rate_hz", "parameters",
-             "flops_per_sample", "flops", "format", "tensors"}
-    rest = {k: v for k, v in meta.items() if k not in known}
-    rest["selection"] = e.get("selection", {})
-    est = cls(spec, rate, plan, tensors["lin_W"], cfnn, gain, axes, bias, baro, rest)
-    if int(meta["parameters"]) != est.n_params:
-        raise ModelFileError(f"metadata says {meta['parameters']} parameters, tensors hold {est.n_params}")
-    return est

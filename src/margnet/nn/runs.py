@@ -172,7 +172,7 @@ def _splits(train, validation, test) -> dict:
 
 def train(train, validation=None, cfg: TrainConfig | None = None, *, test=None, seed: int = 0,
           spec: str | None = None, columns: list[str] | None = None, dataset: dict | None = None,
-          callback: Callable[[dict], None] | None = None, **changes) -> TrainingRun:
+          callback: Callable[[dict], None] | None = None, init: Estimator | None = None, **changes) -> TrainingRun:
     """Train one network on ``train`` (early stopping on ``validation``) and score it on every split given.
 
     Parameters
@@ -183,16 +183,19 @@ def train(train, validation=None, cfg: TrainConfig | None = None, *, test=None, 
         ``hidden=8``, ``epochs=50``, ...)
     seed : seed of the weights and batch order
     spec, columns, dataset, callback : as :func:`~margnet.nn.training.fit` (default: from the tables)
+    init : a trained network to continue from (fine-tuning, :func:`~margnet.nn.training.fit`)
 
     Returns
     -------
     TrainingRun
     """
-    return _run(train, validation, test, configure(cfg, **changes), seed, spec, columns, dataset, callback)
+    return _run(train, validation, test, configure(cfg, **changes), seed, spec, columns, dataset, callback, init)
 
 
-def _run(train, validation, test, cfg: TrainConfig, seed: int, spec, columns, dataset, callback) -> TrainingRun:
-    est, res = fit(train, validation, cfg, seed=seed, spec=spec, columns=columns, callback=callback, dataset=dataset)
+def _run(train, validation, test, cfg: TrainConfig, seed: int, spec, columns, dataset, callback,
+         init: Estimator | None = None) -> TrainingRun:
+    est, res = fit(train, validation, cfg, seed=seed, spec=spec, columns=columns, callback=callback, dataset=dataset,
+                   init=init)
     r = evaluate(est, _splits(train, validation, test))
     est.meta["metrics"] = {"r": r}
     return TrainingRun(model=est, r=r, epochs=int(res.epochs), stopped=res.stopped, wall_s=res.wall_s, seed=int(seed),
@@ -203,12 +206,13 @@ def train_repeats(train, validation=None, cfg: TrainConfig | None = None, *, tes
                   repeats: int = 1, spec: str | None = None, columns: list[str] | None = None,
                   dataset: dict | None = None,
                   make_callback: Callable[[int], Callable[[dict], None] | None] | None = None,
-                  on_run: Callable[[TrainingRun], None] | None = None, **changes) -> RepeatedRuns:
+                  on_run: Callable[[TrainingRun], None] | None = None, init: Estimator | None = None,
+                  **changes) -> RepeatedRuns:
     """:func:`train` with seeds ``seed .. seed + repeats - 1``; keeps the run with the best validation r(A).
 
     ``make_callback(seed)`` is called before each run and returns that run's per-epoch callback
     (progress bars); ``on_run(run)`` after each. Ties keep the earlier seed; without a
-    validation split the training r(A) decides.
+    validation split the training r(A) decides. ``init``: every run continues from this network.
     """
     if repeats < 1:
         raise ConfigError(f"repeats must be >= 1, got {repeats}")
@@ -219,7 +223,7 @@ def train_repeats(train, validation=None, cfg: TrainConfig | None = None, *, tes
     for k in range(repeats):
         s = seed + k
         run = _run(train, validation, test, cfg, s, spec, columns, dataset,
-                   make_callback(s) if make_callback is not None else None)
+                   make_callback(s) if make_callback is not None else None, init)
         runs.append(run)
         if on_run is not None:
             on_run(run)

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -93,10 +94,46 @@ def _provenance(train, val, spec, columns, dataset):
     return spec, columns, dataset
 
 
+def stack_tables(tables, prefixes=None, source=None) -> ChannelTable:
+    """One training table of several datasets' tables (a mix of simulated and real flights).
+
+    Columns, spec and rate must agree; scenario ids follow on and names get ``prefixes`` (default:
+    none for the first table, the dataset file's name for the others, ``ds0.h5:003_loop``, so they
+    stay unique); the provenance is ``source`` (default the first table's: the dataset whose
+    validation split selects the model).
+    """
+    tables = list(tables)
+    if not tables or not all(isinstance(t, ChannelTable) for t in tables):
+        raise DataError("stack_tables needs one or more ChannelTables")
+    first = tables[0]
+    if prefixes is None:
+        prefixes = [""] + [(Path(t.source.path).name + ":" if t.source is not None and t.source.path
+                            else f"table{i}:") for i, t in enumerate(tables[1:], start=1)]
+    if len(prefixes) != len(tables):
+        raise DataError(f"{len(prefixes)} prefixes for {len(tables)} tables")
+    for t in tables[1:]:
+        where = t.source.path if t.source is not None else "a table"
+        if t.columns != first.columns:
+            raise DataError(f"{where}: columns {t.columns} differ from the first dataset's {first.columns}")
+        if (t.rate_hz is None) != (first.rate_hz is None) or (
+                t.rate_hz is not None and abs(t.rate_hz - first.rate_hz) > 1e-9 * first.rate_hz):
+            raise DataError(f"{where}: rate {t.rate_hz} Hz differs from the first dataset's {first.rate_hz} Hz")
+    segs, names, off = [], [], 0
+    for t, pre in zip(tables, prefixes, strict=True):
+        segs.append(np.asarray(t.seg) + off)
+        off += len(t.scenarios) if t.scenarios else (int(np.max(t.seg)) + 1 if t.n else 0)
+        names += [pre + n for n in t.scenarios]
+    return ChannelTable(X=np.vstack([t.X for t in tables]), Y=np.vstack([t.Y for t in tables]),
+                        seg=np.concatenate(segs), columns=list(first.columns), units=list(first.units),
+                        spec=first.spec, rate_hz=first.rate_hz, split=first.split, scenarios=names,
+                        source=first.source if source is None else source)
+
+
 def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: str | None = None,
         columns: list[str] | None = None, callback: Callable[[dict], None] | None = None,
-        dataset: dict | None = None, probe: dict[str, Split] | None = None) -> tuple[Estimator, TrainResult]:
-    """Train one network.
+        dataset: dict | None = None, probe: dict[str, Split] | None = None,
+        init: Estimator | None = None) -> tuple[Estimator, TrainResult]:
+    """Train one network (from initial weights, or fine-tune a trained one with ``init``).
 
     Parameters
     ----------
@@ -113,6 +150,9 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
         config -- what ``estimate`` / ``validate`` need to recompute the channels)
     probe : extra ``name -> (X, Y, seg)`` splits whose r(A) the callback record carries as
         ``"r_<name>"`` (learning curves, benchmarks); they never influence training
+    init : a trained network (``margnet train --init MODEL``): training continues from its weights
+        with its input / output scaling, architecture and hidden size (``cfg.arch`` / ``cfg.hidden``
+        are replaced by its own, ``cfg.init`` is unused); the data must have its columns
 
     Returns
     -------
@@ -124,6 +164,13 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
 
     cfg = cfg or TrainConfig()
     spec, columns, dataset = _provenance(train, val, spec, columns, dataset)
+    if init is not None:
+        if getattr(init, "kind", "network") != "network":
+            raise DataError("fit(init=...) continues a paper network; the default estimator's is fit_hybrid(init=...)")
+        if init.columns is not None and columns is not None and list(columns) != list(init.columns):
+            raise DataError(f"--init: the model reads columns {init.columns} ({init.spec}), the data gives "
+                            f"{list(columns)}")
+        cfg = replace(cfg, arch=init.arch.name, hidden=int(init.arch.hidden[0]))
     X, Y, seg = _check_split(train, "training split")
     if val is not None:
         Xv, Yv, segv = _check_split(val, "validation split")
@@ -135,9 +182,15 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     const = np.flatnonzero(Y.max(axis=0) == Y.min(axis=0))
     if const.size:
         raise DataError(f"training targets: column {int(const[0])} is constant, nothing to learn")
-    arch = architecture(cfg.arch, cfg.hidden)
-    s_in = MinMax.fit(X, cfg.scaling, cfg.remove_constant, "training inputs")
-    s_out = MinMax.fit(Y, cfg.scaling, False, "training targets")
+    arch = architecture(cfg.arch, cfg.hidden) if init is None else init.arch
+    if init is None:
+        s_in = MinMax.fit(X, cfg.scaling, cfg.remove_constant, "training inputs")
+        s_out = MinMax.fit(Y, cfg.scaling, False, "training targets")
+    else:
+        if X.shape[1] != init.n_in or Y.shape[1] != init.net.n_out:
+            raise DataError(f"--init: the model has {init.n_in} inputs / {init.net.n_out} outputs, the data "
+                            f"{X.shape[1]} / {Y.shape[1]}")
+        s_in, s_out = init.in_scale, init.out_scale
     U = delay_embed(s_in.apply(X), seg, arch.delays)
     T = s_out.apply(Y)
     tr = (U, T)
@@ -145,8 +198,11 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
     if val is not None:
         Uv = delay_embed(s_in.apply(Xv), segv, arch.delays)
         va = (Uv, s_out.apply(Yv))
-    net = Network(arch, U.shape[1], Y.shape[1])
-    initialize(net, np.stack([U.min(axis=0), U.max(axis=0)], axis=1), seed, cfg.init)
+    if init is None:
+        net = Network(arch, U.shape[1], Y.shape[1])
+        initialize(net, np.stack([U.min(axis=0), U.max(axis=0)], axis=1), seed, cfg.init)
+    else:
+        net = init.net.copy()
     torch.manual_seed(int(seed))
     watch = net.copy()
     watched = {} if va is None else {"val_r": (va[0], Yv)}
@@ -185,6 +241,10 @@ def fit(train, val=None, cfg: TrainConfig | None = None, seed: int = 0, spec: st
         "samples": {"train": int(X.shape[0]), "validation": int(Xv.shape[0]) if val is not None else 0,
                     "train_used": int(U.shape[0] if sub_k == 1 else -(-U.shape[0] // sub_k))},
     }
+    if init is not None:
+        training["init"] = {"model": None if init.path is None else str(init.path), "spec": init.spec,
+                            "dataset": (init.meta.get("dataset") or {}).get("path"),
+                            "trainer": (init.meta.get("training") or {}).get("trainer")}
     meta = {"training": training}
     if dataset is not None:
         meta["dataset"] = dataset

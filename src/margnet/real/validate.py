@@ -79,10 +79,7 @@ class ValidateConfig:
 def bias_handled(chans: dict[str, np.ndarray], token: str, rate_hz: float, bias: BiasConfig,
                  baro: BaroConfig | None) -> np.ndarray:
     """:func:`~margnet.features.bias.correct_channels` of any filter acceleration token (6-axis ones included)."""
-    view = {"Acc": chans["Acc"], "Gyr": chans["Gyr"], "GRDq": chans[ch.quat_token(token)]}
-    if "Baro" in chans:
-        view["Baro"] = chans["Baro"]
-    return correct_channels(view, "GRDa", rate_hz, bias, baro, acc_world_mps2=chans[token])
+    return correct_channels(chans, token, rate_hz, bias, baro)
 
 
 def rows_in_band(truth: dict[str, dict], est: dict[str, dict], band: dict[str, np.ndarray], y: np.ndarray,
