@@ -367,7 +367,8 @@ def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
 @click.option("--mapping", type=click.Path(dir_okay=False), default=None,
               help="Column/unit mapping (TOML/JSON) for generic logs (not needed for HDF5 ts/acc/gyr[/mag]).")
 @click.option("--init", "init_path", type=click.Path(dir_okay=False), default=None,
-              help="CSV t_s,px,py,pz,vx,vy,vz: integration windows restart from these states.")
+              help="CSV t_s,px,py,pz,vx,vy,vz[,heading_rad]: integration windows restart from these states; "
+                   "the first state's heading_rad (yaw, ENU) is the 6-axis filters' heading.")
 @click.option("--reset", type=click.Choice(["rest", "none"]), default=None,
               help="rest: zero-velocity updates at detected rest (default); none: one window.")
 @click.option("--p0", default=None, help="Initial position x,y,z (m, world ENU).")

@@ -6,7 +6,8 @@ Steps:
    without a mapping an HDF5 with ``ts`` s, ``acc`` m/s^2, ``gyr`` rad/s, optional ``mag`` uT,
    optional ``baro`` m). The readers reject wrong units, non-monotonic time, gaps and NaN in one
    line naming the file and column; the magnetometer is required only when the model's channels
-   need it (``Mag`` or a filter channel), so IMU-only logs work with IMU-only models, and the
+   need it (``Mag`` or a 9-axis filter's channel; not the 6-axis ``EKF6a`` ...,
+   :func:`margnet.features.channels.needs_mag`), so IMU-only logs work with IMU-only and 6-axis models, and the
    barometer only when they read ``Baro`` (the default estimator trained on a dataset with one).
 2. **Channels** exactly as the model's dataset made them (:mod:`margnet.real.inputs`): the log is put
    on a uniform grid at its median rate (:func:`margnet.trajectories.rough.uniform`, only when it jitters),
@@ -27,9 +28,11 @@ Steps:
      first from ``v0_mps``) and the position where the previous one stopped.
    * ``reset = "none"``: one window over the whole log from ``p0_m``, ``v0_mps``.
    * ``states``: windows start at given times with given states (e.g. from GNSS or a motion
-     capture), each integrated until the next start.
-5. **Orientation** for the TUM file: the quaternion of a filter the model uses, else EKF
-   (9-axis) or, without a magnetometer, VQF6 (its heading is arbitrary).
+     capture), each integrated until the next start. An optional ``heading_rad`` column gives the
+     vehicle's heading: the 6-axis filters' channels (which have no heading of their own) are
+     turned to the first state's heading at its sample (default: heading 0 at the first sample).
+5. **Orientation** for the TUM file: the quaternion of a filter the model uses (6-axis ones
+   included), else EKF (9-axis) or, without a magnetometer, VQF6 (heading from the states, else 0).
 
 Outputs (``out_dir``): ``estimate.csv``, ``estimate.h5`` (same arrays with units, plus config,
 model, code version), ``trajectory.tum`` (``t x y z qx qy qz qw``), ``estimate.png``.
@@ -182,17 +185,29 @@ def integrate_windows(t_s, acc, rest=None, starts=None, p0=(0.0, 0.0, 0.0), v0=(
     return vel, pos, win
 
 
-def read_states(path) -> list[tuple[float, np.ndarray, np.ndarray]]:
-    """Initial states from a CSV with a header ``t_s,px,py,pz,vx,vy,vz`` (s, m, m/s, world ENU)."""
+STATE_COLUMNS = ("t_s", "px", "py", "pz", "vx", "vy", "vz")
+
+
+def read_states(path, with_heading: bool = False) -> list[tuple]:
+    """Initial states from a CSV with a header ``t_s,px,py,pz,vx,vy,vz[,heading_rad]`` (s, m, m/s, world ENU).
+
+    The optional ``heading_rad`` column is the vehicle's heading (yaw, rad, ENU: 0 = body x east,
+    counter-clockwise positive) at that state; the 6-axis filters, which have no heading of their
+    own, take the first state's (:func:`margnet.features.compute.record_channels` ``heading_rad``).
+    Returns ``(t_s, p (3,), v (3,))`` per row, with ``with_heading`` also its heading (None where
+    the file has no heading column).
+    """
     p = Path(path)
     try:
         text = p.read_text()
     except OSError as e:
         raise DataError(f"cannot read the initial-state file ({e.strerror})", p) from None
     rows = list(csv.reader(io.StringIO(text)))
-    need = ["t_s", "px", "py", "pz", "vx", "vy", "vz"]
-    if not rows or [c.strip() for c in rows[0]] != need:
-        raise DataError(f"initial-state file needs the header {','.join(need)}", p)
+    need = list(STATE_COLUMNS)
+    head = [c.strip() for c in rows[0]] if rows else []
+    if head not in (need, need + ["heading_rad"]):
+        raise DataError(f"initial-state file needs the header {','.join(need)} (optionally ,heading_rad)", p)
+    width = len(head)
     out = []
     for i, r in enumerate(rows[1:], start=2):
         if not r or all(not c.strip() for c in r):
@@ -201,9 +216,10 @@ def read_states(path) -> list[tuple[float, np.ndarray, np.ndarray]]:
             vals = [float(c) for c in r]
         except ValueError:
             raise DataError(f"line {i}: not a number", p) from None
-        if len(vals) != 7 or not np.all(np.isfinite(vals)):
-            raise DataError(f"line {i}: need 7 finite values", p)
-        out.append((vals[0], np.array(vals[1:4]), np.array(vals[4:7])))
+        if len(vals) != width or not np.all(np.isfinite(vals)):
+            raise DataError(f"line {i}: need {width} finite values", p)
+        row = (vals[0], np.array(vals[1:4]), np.array(vals[4:7]))
+        out.append(row + ((vals[7] if width == 8 else None),) if with_heading else row)
     if not out:
         raise DataError("initial-state file holds no state", p)
     ts = [s[0] for s in out]
@@ -241,7 +257,8 @@ def _prepare(rec: MargRecord, cfg_rate: float | None, path) -> tuple[MargRecord,
 
 
 def _needs_mag(toks) -> bool:
-    return "Mag" in toks or any(t[:3] in ("EKF", "GRD", "VQF") for t in toks)
+    """Whether a model's tokens need a magnetometer (``Mag``, a 9-axis filter's channel; not the 6-axis ones)."""
+    return any(ch.needs_mag(t) for t in toks)
 
 
 def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, states=None, *, log=None,
@@ -253,11 +270,14 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
     model : a loaded model with a channel spec (a network ``Estimator`` or the default ``HybridEstimator``)
     rec : MargRecord, SI units, body FLU (e.g. from :func:`margnet.io.logs.read_log`)
     cfg : EstimateConfig
-    states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)``, optional
+    states : path of an initial-state CSV (:func:`read_states`) or a list of ``(t_s, p, v)`` or
+        ``(t_s, p, v, heading_rad)``, optional; the first state's heading (where given) is the 6-axis
+        filters' heading at that sample (they have none of their own; default: 0 at the first sample)
     log, index : the file the record was read from and its 1-based log index (recorded in ``meta``;
         default: ``rec.source``)
     t0 : ``time.perf_counter()`` at the start of the job (``meta["wall_s"]``), default now
     """
+    from margnet.features.compute import align_heading
     from margnet.filters import run_filter
     from margnet.real.inputs import model_channels, model_dataset_config, model_tokens, predict_arrays
 
@@ -277,36 +297,47 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
     if rate is None:
         raise ConfigError("the model's dataset config gives a decimation factor but no NN rate; a log needs a rate")
     m, pinfo = _prepare(rec, rate, where)
-    att = next((f for f in ("EKF", "GRD", "VQF") if any(t.startswith(f) for t in toks)), None)
-    extra = [] if att else (["EKFq"] if m.mag_uT is not None else [])
+    st = None
+    if states is not None:
+        st = read_states(states, with_heading=True) if isinstance(states, (str, Path)) else [tuple(x) for x in states]
+        if not st or any(len(x) not in (3, 4) for x in st):
+            raise DataError("initial states must be (t_s, p, v) or (t_s, p, v, heading_rad) rows", states)
+    heading = st[0][3] if st and len(st[0]) == 4 else None
+    # the attitude for the TUM file: a filter the model reads (6-axis ones included), else EKF, else VQF6
+    att = next((f for f in (ch.filter_of(x) for x in toks) if f is not None), None)
+    extra = ([f"{att}q"] if f"{att}q" not in toks else []) if att else (["EKFq"] if m.mag_uT is not None else [])
     label = f"log {Path(log).name}" if log is not None else f"record {rec.source or ''}".strip()
     arrs, dcfg, _ = model_channels(est, m, extra_tokens=extra, path=where, where=label)
-    acc = predict_arrays(est, arrs, where)
     t = np.round(arrs["t_s"] - arrs["t_s"][0], 9)  # ns: no float noise such as 0.009999... in the CSV
-    if att or extra:
-        quat = arrs[f"{att or 'EKF'}q"]
-        att_name = att or "EKF"
-    else:
-        quat = run_filter("VQF6", MargRecord(t_s=arrs["t_s"], acc_mps2=arrs["Acc"], gyr_rads=arrs["Gyr"],
-                                             mag_uT=None, rate_hz=float(rate)), dcfg.filter_config).quat_wxyz
-        att_name = "VQF6"
-    rest = detect_rest(arrs["Acc"], arrs["Gyr"], float(rate), cfg) if cfg.reset == "rest" else None
     starts = None
-    if states is not None:
-        st = read_states(states) if isinstance(states, (str, Path)) else list(states)
+    if st is not None:
         starts = []
-        for ts, p, v in st:
+        for ts, p, v, *_ in st:
             k = int(np.searchsorted(t, ts - 0.5 / rate))
             if k >= t.shape[0]:
                 raise DataError(f"initial state at t = {ts:g} s is after the log's end ({t[-1]:.3f} s)", states)
             starts.append((k, p, v))
-        rest = None
+    if heading is not None:
+        # the 6-axis filters' heading from the first state: record_channels(heading_rad=, heading_index=)
+        # aligns its output the same way (align_heading), so this is the channels it would compute
+        align_heading(arrs, float(heading), starts[0][0])
+    acc = predict_arrays(est, arrs, where)
+    if att or extra:
+        quat = arrs[f"{att or 'EKF'}q"]
+        att_name = att or "EKF"
+    else:
+        q6 = {"VQF6q": run_filter("VQF6", MargRecord(t_s=arrs["t_s"], acc_mps2=arrs["Acc"], gyr_rads=arrs["Gyr"],
+                                                      mag_uT=None, rate_hz=float(rate)), dcfg.filter_config).quat_wxyz}
+        if heading is not None:
+            align_heading(q6, float(heading), starts[0][0])
+        quat, att_name = q6["VQF6q"], "VQF6"
+    rest = detect_rest(arrs["Acc"], arrs["Gyr"], float(rate), cfg) if cfg.reset == "rest" and not starts else None
     vel, pos, win = integrate_windows(t, acc, rest=rest, starts=starts, p0=cfg.p0_m, v0=cfg.v0_mps)
     meta = {
         "format": FORMAT, "log": str(log) if log is not None else rec.source, "log_index": index,
         "source": rec.source, "model": str(est.path) if est.path is not None else "",
         "spec": est.spec, "columns": ch.columns(est.spec), "rate_hz": float(rate), "attitude": att_name,
-        "has_mag": m.mag_uT is not None, "reset": "states" if starts else cfg.reset,
+        "has_mag": m.mag_uT is not None, "reset": "states" if starts else cfg.reset, "heading_rad": heading,
         "windows": int(win.max() + 1) if win.size else 0, "rest_fraction": float(np.mean(win < 0)),
         "config": to_dict(cfg), "dataset_config": {"source": dinfo["source"], "config": to_dict(dcfg)},
         "prepare": pinfo, "plausibility": rec.meta.get("plausibility", {}),
