@@ -163,11 +163,12 @@ def test_init_fine_tunes_the_default_estimator_and_mixes_datasets(six, tmp_path,
     n_tr = Dataset.open(six["ds6b"]).n_samples("train") + Dataset.open(six["ds6"]).n_samples("train")
     assert tr["samples"]["train"] == n_tr
     sel = ft.meta["selection"]
-    assert sel["base"]["mode"] == "init" and "init" in sel and "ridge" not in sel
-    # the start candidate is the init model itself: epoch 0 scores what the source model scores there
+    assert sel["base"]["mode"] == "init" and {"init", "ridge", "start"} <= set(sel)
+    # the start candidate: per axis the source model's row, or the new ridge's where that scores better
+    assert sel["start"] == ["ridge" if r < i else "init" for i, r in zip(sel["init"], sel["ridge"], strict=True)]
     cand0 = [c for c in sel["seeds"]["0"]["candidates"] if c[0] == 0 and c[1] == 0.0][0]
     k = 2 if ft.plan.baro else 3  # (a barometric Z is scored with the baro path, the start's Z without)
-    assert cand0[2][:k] == pytest.approx(sel["init"][:k], rel=1e-12)
+    assert cand0[2][:k] == pytest.approx(np.minimum(sel["init"], sel["ridge"])[:k], rel=1e-12)
     assert json.loads(js.read_text())["estimator"] == "hybrid"
     # a dataset lacking the model's base channels is one line
     assert main(["train", str(six["ds9"]), "--init", str(six["model"]), "--out", str(out), "--quiet"]) == 2
@@ -184,8 +185,11 @@ def test_init_same_data_same_start(six):
     res = train_default(six["ds6"], HybridConfig(epochs=1, eval_every=1, hidden=0), seeds=(0,), init=src)
     snaps0 = [c for c in res.fit.best.scores if c[0] == 0]
     assert len(snaps0) == 1
+    sel = res.model.meta["selection"]
     if res.fit.best.best_epoch == 0:
-        np.testing.assert_array_equal(res.model.W, src.W)
+        for j, w in enumerate(sel["start"]):
+            if w == "init":
+                np.testing.assert_array_equal(res.model.W[j], src.W[j])
     with pytest.raises(DataError, match="paper network"):
         train_default(six["ds6"], HybridConfig(epochs=1), init=_network(six))
 

@@ -180,8 +180,10 @@ def _train_default(dataset_paths, seed, repeats, max_epochs, config_path, out, j
         click.echo(f"base {sel['chosen']} (auto, ridge-start validation score: "
                    + ", ".join(f"{b} {c['score']:.3f}" for b, c in sel["candidates"].items()) + ")")
     elif init is not None:
-        click.echo(f"init {init.path}: base {est.plan.base}, start score (per axis) "
-                   + " ".join(f"{v:.3f}" for v in res.fit.selection["init"]))
+        sel = res.fit.selection
+        click.echo(f"init {init.path}: base {est.plan.base}; start per axis "
+                   + ", ".join(f"{ax} {w} ({sel['init'][j]:.3f} model / {sel['ridge'][j]:.3f} ridge)"
+                               for j, (ax, w) in enumerate(zip("XYZ", sel["start"], strict=True))))
     for run in res.runs:
         click.echo(f"seed {run['seed']}: validation score {run['score']:.3f} (per axis "
                    f"{' '.join(f'{v:.3f}' for v in run['axis_scores'])}), gain {run['gain']:g}, "

@@ -18,8 +18,10 @@ Steps (seeded, deterministic: same inputs and seeds -> same model bytes):
 2. causal features per scenario (:func:`margnet.nn.hybrid.derive`), CFNN inputs standardised
    on the training split;
 3. the start point: per axis, ridge regression of ``target - a0`` on the EMA bank (no intercept);
-   or with ``init`` (fine-tuning, ``margnet train --init MODEL``) the model's own linear weights,
-   CFNN, gain, standardisation, base, taus, Z filter and bias / baro settings;
+   with ``init`` (fine-tuning, ``margnet train --init MODEL``) the model's base, taus, Z filter,
+   bias / baro settings, CFNN (gain, standardisation) and, per axis, its linear weights -- unless
+   on that axis the ridge solution on the new training data scores better on the new validation
+   split (a row that does not transfer restarts there; ``selection["start"]``);
 4. Z: where the dataset has ``Baro``, the barometric Z is used when it beats both the
    bias-handled base and the start point's Z on validation; otherwise Z is learned like X and Y;
 5. per seed: Adam (cosine learning rate, a fixed number of epochs) on chunks of ``chunk_s``,
@@ -187,6 +189,7 @@ class _Start:
     z_info: dict
     z_baro: bool
     start_err: np.ndarray  # (H, 3) the start point's errors with the per-axis fallback and the Z choice (m)
+    origin: dict | None = None  # fine-tuning: per-axis scores of the init model's and the ridge's rows, the pick
 
     def predict(self, W, cfnn, gain, axes, zb) -> np.ndarray:
         return np.concatenate([combine(d, W, cfnn, gain, axes, zb) for d in self.f_va])
@@ -198,7 +201,7 @@ def _start(train: ChannelTable, validation: ChannelTable, errors, cfg: HybridCon
     use_nn = hidden > 0
     f_tr, f_va = _features(train, plan, cfg, use_nn), _features(validation, plan, cfg, use_nn)
     A0, B = np.concatenate([d.a0 for d in f_tr]), np.concatenate([d.bank for d in f_tr])
-    W0 = ridge_weights(B, train.Y - A0, cfg.ridge) if init is None else np.array(init.W, dtype=np.float64)
+    W0 = ridge_weights(B, train.Y - A0, cfg.ridge)
     cfnn0, gain0, mu, sd, U = None, 0.0, None, None, None
     if init is not None and init.cfnn is not None:
         cfnn0, gain0 = dict(init.cfnn), float(init.gain)
@@ -214,8 +217,20 @@ def _start(train: ChannelTable, validation: ChannelTable, errors, cfg: HybridCon
     st.base_err = np.maximum(errors(np.concatenate([d.a0 for d in f_va])), 1e-12)
     e0 = errors(st.predict(W0, cfnn0, gain0, ALL, False))
     st.s_start = (e0 / st.base_err).mean(axis=0)
-    key = "ridge" if init is None else "init"
-    st.z_info = {key: float(st.s_start[2])}
+    if init is not None:
+        # fine-tuning: per axis, the model's weights, unless the ridge solution on the new training data
+        # scores better there on the new validation (a row that does not transfer restarts from the ridge)
+        W_i = np.array(init.W, dtype=np.float64)
+        e_i = errors(st.predict(W_i, cfnn0, gain0, ALL, False))
+        s_i = (e_i / st.base_err).mean(axis=0)
+        pick = st.s_start < s_i
+        st.origin = {"init": [float(v) for v in s_i], "ridge": [float(v) for v in st.s_start],
+                     "start": ["ridge" if p else "init" for p in pick]}
+        W0 = np.where(pick[:, None], W0, W_i)
+        st.W0 = W0
+        e0 = np.where(pick[None, :], e0, e_i)
+        st.s_start = np.where(pick, st.s_start, s_i)
+    st.z_info = {"start" if init is not None else "ridge": float(st.s_start[2])}
     best = np.where(st.s_start < 1.0, e0, st.base_err)
     if plan.baro:
         ez = errors(st.predict(W0, cfnn0, gain0, ALL, True))
@@ -394,10 +409,11 @@ def fit_hybrid(train: ChannelTable, validation: ChannelTable, score: ScoreFn, cf
     best = min(runs, key=lambda r: r.score)  # min keeps the first of equal scores: the earlier seed
     selection = {"score": "per axis: mean over the horizons of the median position error relative to the "
                           "bias-handled base filter (1.0 = no gain)",
-                 "base_errors_m": base_err.tolist(), ("ridge" if init is None else "init"): [float(v) for v in
-                                                                                           st.s_start],
-                 "z": z_info, "selected_seed": best.seed,
+                 "base_errors_m": base_err.tolist(), "ridge": [float(v) for v in st.s_start], "z": z_info,
+                 "selected_seed": best.seed,
                  "seeds": {str(r.seed): {k: v for k, v in r.summary().items() if k != "wall_s"} for r in runs}}
+    if st.origin is not None:
+        selection.update(st.origin)  # "init", "ridge": per-axis scores of either start; "start": the pick
     if mode != "fixed":
         selection["base"] = {"mode": mode, "chosen": plan.base, "candidates": cands,
                              "score": "per candidate: mean over horizons and axes of its start point's validation "
