@@ -102,7 +102,7 @@ def python_hybrid(est: HybridEstimator, settings: ChainSettings, gyr, acc, mag, 
     out = est.predict(X)
     a0 = est.features(X)[0].a0
     base = est.plan.base
-    _, _, info = bias_correct(arrs[base], arrs[base[:-1] + "q"], arrs["Acc"], arrs["Gyr"], est.rate_hz, est.bias)
+    _, _, info = bias_correct(arrs[base], arrs[ch.quat_token(base)], arrs["Acc"], arrs["Gyr"], est.rate_hz, est.bias)
     k0 = int(round(info["calibration_s"] * est.rate_hz)) if info["calibrated"] else None
     return {"out": out, "a0": a0, "X": X, "calibrated": bool(info["calibrated"]), "k0": k0}
 
