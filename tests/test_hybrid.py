@@ -392,3 +392,17 @@ def test_evaluate_predict_estimate_front_door(tiny, tmp_path, capsys):
 
     with pytest.raises(DataError, match="barometer"):
         fd.estimate(replace(sc.marg, baro_m=None))
+
+
+def test_reproduction_gains_the_default_estimator_rows(tiny):
+    from margnet.paper import estimator_rows, report
+    from margnet.paper.reproduce import build_report
+
+    results = report.Results(config={}, seed=0)
+    doc = estimator_rows.run_default(str(tiny["ds"]), [0], results, HybridConfig(epochs=2, eval_every=2, base="GRDa"))
+    assert results.extra["default"] is doc and doc["split"] == "test"
+    assert {"EKFa", "GRDa", "VQFa", "GRDa+bias"} <= set(doc["baselines"])
+    assert set(doc["ratio_to_best_filter"]) == {"5", "10", "15"}
+    assert "wall_s" not in doc and "default" in results.timings["tasks"]  # timings only under timings
+    md = build_report(results, {"table7_position_error_m": {}}, {}, "header")
+    assert "The default estimator vs the filters" in md and "| **default estimator** |" in md

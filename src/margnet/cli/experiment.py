@@ -82,7 +82,7 @@ def _experiment_config(cfg_path, repeats, seed, trainer, trainer_config, fine):
 
 @click.command("experiment")
 @click.argument("name", type=click.Choice(["baselines", "table4", "table6", "neurons", "position", "rate",
-                                           "channels"]))
+                                           "channels", "default"]))
 @click.argument("dataset", type=click.Path(dir_okay=False))
 @click.option("--out", "out", type=OutputDir(), required=True, help="Output folder.")
 @click.option("--database", type=click.Path(dir_okay=False), default=None,

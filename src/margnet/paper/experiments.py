@@ -60,7 +60,7 @@ TASK_FN = "margnet.paper.experiments:train_and_score"
 BEST_SPEC = "AccGyrMagGRDeIMUf"
 #: Appendix A divisors of the 1 kHz raw rate (10 -> 100 Hz, the default).
 RATE_DIVISORS = (50, 40, 32, 25, 20, 16, 12, 10, 8, 6, 4)
-EXPERIMENT_NAMES = ("baselines", "table4", "table6", "neurons", "position", "rate", "channels")
+EXPERIMENT_NAMES = ("baselines", "table4", "table6", "neurons", "position", "rate", "channels", "default")
 TRAINER_CONFIGS = {"fast": FastConfig, "lm": LMConfig}
 
 

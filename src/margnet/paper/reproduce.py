@@ -37,8 +37,8 @@ from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import atomic_path, config_hash, write_json_atomic
 from margnet.dataset import Dataset, DatasetConfig, build_dataset
 from margnet.metrics.integration import WindowConfig
+from margnet.paper import estimator_rows, figures, report
 from margnet.paper import experiments as ex
-from margnet.paper import figures, report
 from margnet.paper.sweep import SweepOptions, content_sha256, session
 from margnet.sim.simulate import SimConfig, run_simulation
 
@@ -172,6 +172,8 @@ def run_experiment(name: str, dataset: str | Path, ecfg: ex.ExperimentConfig, ca
         ex.run_rate(str(database), dataset, ecfg, cache_dir, opts, results)
     elif name == "channels":
         ex.run_channels(dataset, ecfg, cache_dir, opts, results)
+    elif name == estimator_rows.NAME:
+        estimator_rows.run_default(dataset, ecfg.seeds, results)
     else:
         raise ConfigError(f"unknown experiment {name!r} (valid: {', '.join(ex.EXPERIMENT_NAMES)})")
 
@@ -292,6 +294,9 @@ def build_report(results: report.Results, paper: Mapping, figs: Mapping[str, str
         body = "".join(f"**{k[len('channels_'):]}**\n\n" + report.r_table_markdown(results.rows_for_markdown(k))
                        + "\n" for k in chan)
         secs.append(("Appendix B: channel skip test", body + img("figA2", "Fig. A2")))
+    if estimator_rows.NAME in results.extra:
+        secs.append(("The default estimator vs the filters (margnet evaluate rows)",
+                     estimator_rows.markdown(results.extra[estimator_rows.NAME])))
     return report.markdown_document("margnet reproduction of Odry et al. (2025)", secs, header)
 
 
