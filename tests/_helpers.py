@@ -1,6 +1,7 @@
 """Scenario builders shared by several test modules (not a test module).
 
 * :func:`motion_scenario`: a database scenario from a closed-form motion, with noisy sensors;
+* :func:`gentle_flight`: a gentle sum-of-sines flight (the default estimator's tests);
 * :func:`sines_scenario`: sum-of-sines translation and attitude (the experiment / CLI tests);
 * :func:`synthetic_scenario`: a scenario from :func:`margnet.filters.synth.synthetic_marg` output.
 """
@@ -65,3 +66,16 @@ def synthetic_scenario(name: str, rec: MargRecord, q, a, kind: str = "synthetic"
                         sf_mps2=rec.acc_mps2, mag_uT=rec.mag_uT, joints=np.zeros((n, 6)), rate_hz=rec.rate_hz)
     marg = dataclasses.replace(rec, baro_m=np.zeros(n))
     return Scenario(name=name, kind=kind, truth=truth, marg=marg, meta={} if meta is None else meta)
+
+
+def gentle_flight(name: str, seconds: float, rng, rate: float = 1000.0):
+    """A gentle simulated flight: sum-of-sines translation (0.1-0.5 m, periods 2-6 s) and attitude, noisy sensors."""
+    t = np.arange(int(round(seconds * rate))) / rate
+    w = 2 * np.pi / rng.uniform(2.0, 6.0, size=(3, 2))
+    amp, ph = rng.uniform(0.1, 0.5, size=(3, 2)), rng.uniform(0, 6.3, (3, 2))
+    arg = w[None] * t[:, None, None] + ph[None]
+    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
+    fr, ar, pr = 2 * np.pi / rng.uniform(3.0, 8.0, 3), np.array([0.2, 0.2, 1.0]), rng.uniform(0, 6.3, 3)
+    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
+    return motion_scenario(name, t, pos, vel, acc, rpy, euler_rates_to_body_rates(rpy, rpy_dot), rng, EARTH_UT,
+                           rate=rate, acc_bias=0.05)

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from _export_models import needs_gcc
-from _helpers import EARTH_UT, motion_scenario
+from _helpers import EARTH_UT, gentle_flight
 from margnet.cli import main
-from margnet.core.frames import euler_rates_to_body_rates
 from margnet.dataset import DatasetConfig
 from margnet.export import cbuild as xb
 from margnet.export import hybrid as xh
@@ -251,17 +250,6 @@ def test_cortex_m4_build_single_precision_only(tmp_path):
 # --- a trained model through the command line --------------------------------------------------------------
 
 
-def _flight(name: str, seconds: float, rng, rate: float = 1000.0):
-    """A gentle simulated flight (as tests/test_hybrid.py): sum-of-sines translation and attitude."""
-    t = np.arange(int(round(seconds * rate))) / rate
-    w = 2 * np.pi / rng.uniform(2.0, 6.0, size=(3, 2))
-    amp, ph = rng.uniform(0.1, 0.5, size=(3, 2)), rng.uniform(0, 6.3, (3, 2))
-    arg = w[None] * t[:, None, None] + ph[None]
-    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
-    fr, ar, pr = 2 * np.pi / rng.uniform(3.0, 8.0, 3), np.array([0.2, 0.2, 1.0]), rng.uniform(0, 6.3, 3)
-    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
-    return motion_scenario(name, t, pos, vel, acc, rpy, euler_rates_to_body_rates(rpy, rpy_dot), rng, EARTH_UT,
-                           rate=rate, acc_bias=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -274,7 +262,7 @@ def trained(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("hybrid-export")
     rng = np.random.default_rng(5)
-    write_database(d / "db.h5", [_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)], config={"test": True},
+    write_database(d / "db.h5", [gentle_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)], config={"test": True},
                    seed=5, earth_field_uT=EARTH_UT)
     build_dataset(d / "db.h5", d / "ds.h5", DatasetConfig(filters=["EKF", "GRD"]), seed=1)
     res = train_default(d / "ds.h5", HybridConfig(epochs=2, eval_every=2), seeds=(0,))

@@ -10,10 +10,10 @@ import pytest
 from scipy.signal import lfilter
 
 import margnet
-from _helpers import EARTH_UT, motion_scenario
+from _helpers import EARTH_UT, gentle_flight
 from margnet.cli import main
 from margnet.core.errors import ConfigError, DataError, ModelFileError
-from margnet.core.frames import GRAVITY_MPS2, euler_rates_to_body_rates
+from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import ChannelTable
 from margnet.features import channels as ch
 from margnet.features.bias import BiasConfig, lowpass
@@ -183,17 +183,6 @@ def test_fit_rejects_bad_input():
 # --- a tiny simulated dataset: training, model file, commands ---------------------------------------------
 
 
-def _flight(name: str, seconds: float, rng, rate: float = 1000.0):
-    """A gentle simulated flight: sum-of-sines translation (0.1-0.5 m, periods 2-6 s) and attitude, noisy sensors."""
-    t = np.arange(int(round(seconds * rate))) / rate
-    w = 2 * np.pi / rng.uniform(2.0, 6.0, size=(3, 2))
-    amp, ph = rng.uniform(0.1, 0.5, size=(3, 2)), rng.uniform(0, 6.3, (3, 2))
-    arg = w[None] * t[:, None, None] + ph[None]
-    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
-    fr, ar, pr = 2 * np.pi / rng.uniform(3.0, 8.0, 3), np.array([0.2, 0.2, 1.0]), rng.uniform(0, 6.3, 3)
-    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
-    return motion_scenario(name, t, pos, vel, acc, rpy, euler_rates_to_body_rates(rpy, rpy_dot), rng, EARTH_UT,
-                           rate=rate, acc_bias=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +192,7 @@ def tiny(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("hybrid")
     rng = np.random.default_rng(5)
-    scns = [_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)]
+    scns = [gentle_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)]
     write_database(d / "db.h5", scns, config={"test": True}, seed=5, earth_field_uT=EARTH_UT)
     build_dataset(d / "db.h5", d / "ds.h5", DatasetConfig(), seed=1)
     cfg = HybridConfig(epochs=4, eval_every=2, base="GRDa")  # a fixed base (auto: tests/test_hybrid_finetune.py)

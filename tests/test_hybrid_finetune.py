@@ -8,10 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-from _helpers import EARTH_UT, motion_scenario
+from _helpers import EARTH_UT, gentle_flight
 from margnet.cli import main
 from margnet.core.errors import ConfigError, DataError
-from margnet.core.frames import euler_rates_to_body_rates
 from margnet.dataset import Dataset
 from margnet.features import channels as ch
 from margnet.features.bias import BaroConfig, BiasConfig, correct_channels
@@ -22,16 +21,6 @@ from margnet.real.default import train_default
 FILTERS6 = ["EKF", "GRD", "VQF", "EKF6", "GRD6", "VQF6"]
 
 
-def _flight(name: str, seconds: float, rng, rate: float = 1000.0):
-    t = np.arange(int(round(seconds * rate))) / rate
-    w = 2 * np.pi / rng.uniform(2.0, 6.0, size=(3, 2))
-    amp, ph = rng.uniform(0.1, 0.5, size=(3, 2)), rng.uniform(0, 6.3, (3, 2))
-    arg = w[None] * t[:, None, None] + ph[None]
-    pos, vel, acc = (amp * np.sin(arg)).sum(-1), (amp * w * np.cos(arg)).sum(-1), (-amp * w**2 * np.sin(arg)).sum(-1)
-    fr, ar, pr = 2 * np.pi / rng.uniform(3.0, 8.0, 3), np.array([0.2, 0.2, 1.0]), rng.uniform(0, 6.3, 3)
-    rpy, rpy_dot = ar * np.sin(fr * t[:, None] + pr), ar * fr * np.cos(fr * t[:, None] + pr)
-    return motion_scenario(name, t, pos, vel, acc, rpy, euler_rates_to_body_rates(rpy, rpy_dot), rng, EARTH_UT,
-                           rate=rate, acc_bias=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +32,7 @@ def six(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("hybrid6")
     rng = np.random.default_rng(9)
-    scns = [_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)]
+    scns = [gentle_flight(f"{i:03d}_s", 20.0, rng) for i in range(10)]
     write_database(d / "db.h5", scns, config={"test": True}, seed=9, earth_field_uT=EARTH_UT)
     build_dataset(d / "db.h5", d / "ds9.h5", DatasetConfig(), seed=1)
     build_dataset(d / "db.h5", d / "ds6.h5", DatasetConfig(filters=FILTERS6), seed=1)
