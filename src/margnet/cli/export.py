@@ -145,28 +145,7 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
                         summary["forward_over_ekf"] = ratio
                         _say("forward_over_ekf", round(ratio, 2))
                     step("timing")
-                host = xb.object_report(c_dir, cc)
-                summary["host_objects"] = host
-                for g in ("model", "chain"):
-                    if g in host:
-                        _say(f"host_{g}_text_bytes", host[g]["text"])
-                        _say(f"host_{g}_rodata_bytes", host[g]["rodata"])
-                _say("mutable_globals", len(host["mutable_globals"]))
-                step("host objects")
-                arm = xb.find_cc("arm-none-eabi-gcc")
-                if arm is None:
-                    console.print("[yellow]arm-none-eabi-gcc not found (Debian: apt-get install gcc-arm-none-eabi): "
-                                  "Cortex-M4 sizes skipped")
-                    summary["cortex_m4"] = "skipped: arm-none-eabi-gcc not installed"
-                else:
-                    m4 = xb.object_report(c_dir, arm, xb.PEDANTIC + xb.CORTEX_M4)
-                    summary["cortex_m4"] = m4
-                    for g in ("model", "chain"):
-                        if g in m4:
-                            _say(f"m4_{g}_text_bytes", m4[g]["text"])
-                            _say(f"m4_{g}_rodata_bytes", m4[g]["rodata"])
-                    _say("m4_double_helpers", len(m4["double_helpers"]))
-                step("Cortex-M4 objects")
+                _object_sizes(c_dir, cc, summary, {"model": "model", "chain": "chain"}, step)
         if onnx_path:
             from margnet.export import onnx as xo
 
@@ -275,27 +254,34 @@ def _export_hybrid(est, model, c_dir, onnx_path, chain, dataset_path, config_pat
                     _say("hybrid_raw_ns", round(t["hybrid_raw_ns"], 1))
                     _say("hybrid_per_output_ns", round(t["hybrid_raw_ns"] * settings.factor, 1))
                     step("timing")
-                host = xb.object_report(c_dir, cc)
-                summary["host_objects"] = host
-                for g in ("model", "chain"):
-                    if g in host:
-                        _say(f"host_{'hybrid' if g == 'chain' else 'cfnn'}_text_bytes", host[g]["text"])
-                        _say(f"host_{'hybrid' if g == 'chain' else 'cfnn'}_rodata_bytes", host[g]["rodata"])
-                _say("mutable_globals", len(host["mutable_globals"]))
-                step("host objects")
-                arm = xb.find_cc("arm-none-eabi-gcc")
-                if arm is None:
-                    console.print("[yellow]arm-none-eabi-gcc not found (Debian: apt-get install gcc-arm-none-eabi): "
-                                  "Cortex-M4 sizes skipped")
-                    summary["cortex_m4"] = "skipped: arm-none-eabi-gcc not installed"
-                else:
-                    m4 = xb.object_report(c_dir, arm, xb.PEDANTIC + xb.CORTEX_M4)
-                    summary["cortex_m4"] = m4
-                    for g in ("model", "chain"):
-                        if g in m4:
-                            _say(f"m4_{'hybrid' if g == 'chain' else 'cfnn'}_text_bytes", m4[g]["text"])
-                            _say(f"m4_{'hybrid' if g == 'chain' else 'cfnn'}_rodata_bytes", m4[g]["rodata"])
-                    _say("m4_double_helpers", len(m4["double_helpers"]))
-                step("Cortex-M4 objects")
+                _object_sizes(c_dir, cc, summary, {"model": "cfnn", "chain": "hybrid"}, step)
     if json_path:
         write_json_atomic(json_path, summary)
+
+
+def _object_sizes(c_dir, cc, summary: dict, labels: dict, step) -> None:
+    """Host and (where the toolchain exists) Cortex-M4 object sizes of the exported groups, printed and recorded."""
+    from margnet.export import cbuild as xb
+
+    host = xb.object_report(c_dir, cc)
+    summary["host_objects"] = host
+    for g, label in labels.items():
+        if g in host:
+            _say(f"host_{label}_text_bytes", host[g]["text"])
+            _say(f"host_{label}_rodata_bytes", host[g]["rodata"])
+    _say("mutable_globals", len(host["mutable_globals"]))
+    step("host objects")
+    arm = xb.find_cc("arm-none-eabi-gcc")
+    if arm is None:
+        console.print("[yellow]arm-none-eabi-gcc not found (Debian: apt-get install gcc-arm-none-eabi): "
+                      "Cortex-M4 sizes skipped")
+        summary["cortex_m4"] = "skipped: arm-none-eabi-gcc not installed"
+    else:
+        m4 = xb.object_report(c_dir, arm, xb.PEDANTIC + xb.CORTEX_M4)
+        summary["cortex_m4"] = m4
+        for g, label in labels.items():
+            if g in m4:
+                _say(f"m4_{label}_text_bytes", m4[g]["text"])
+                _say(f"m4_{label}_rodata_bytes", m4[g]["rodata"])
+        _say("m4_double_helpers", len(m4["double_helpers"]))
+    step("Cortex-M4 objects")
