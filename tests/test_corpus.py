@@ -36,7 +36,7 @@ import pytest
 import scipy.io as sio
 
 from _real_synth import marg_from_truth, truth
-from conftest import SHARED
+from conftest import PAPER_RESULTS, SHARED
 from margnet.cli import main
 from margnet.dataset import DatasetConfig, build_dataset
 from margnet.io.database import write_database
@@ -1049,6 +1049,8 @@ def _params():
 def test_bad_input_fails_cleanly(case: Case, corpus: Path, tmp_path: Path, monkeypatch, capfd):
     if case.shared and not Path(_expected_path(case, corpus) or "").exists():
         pytest.skip(f"its input is made from ../shared/data, which is absent or lacks the file ({DATA})")
+    if case.argv.split()[0] in ("experiment", "reproduce") and not PAPER_RESULTS.is_file():
+        pytest.skip(f"experiment / reproduce read the paper's numbers first: {PAPER_RESULTS} is absent")
     out, cwd = tmp_path / "out", tmp_path / "cwd"
     out.mkdir()
     cwd.mkdir()

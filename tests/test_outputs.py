@@ -427,6 +427,10 @@ def test_stale_temps_without_a_lock_are_judged_by_their_pid(tmp_path):
 
 
 def test_sigterm_during_a_dask_sweep_shuts_the_cluster_down(tmp_path):
+    from conftest import PAPER_RESULTS
+
+    if not PAPER_RESULTS.is_file():
+        pytest.skip(f"margnet experiment reads the paper's numbers first: {PAPER_RESULTS} is absent")
     ds = _tiny_dataset(tmp_path)
     out = tmp_path / "exp"
     proc = subprocess.Popen(MARGNET + ["experiment", "table4", str(ds), "--out", str(out), "--workers", "2",
