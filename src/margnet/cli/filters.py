@@ -12,8 +12,6 @@ import click
 
 from margnet.cli.common import OutputDir, OutputFile, console, json_option, progress
 
-REPO = Path(__file__).resolve().parents[3]
-DEFAULT_BROAD = REPO.parent / "shared" / "data" / "broad"
 #: BROAD's TAGP gain for Madgwick (reference_madgwick_average_rmse.json, grid index 11).
 BROAD_BETA = 0.12
 TABLE_FILTERS = ("EKF", "GRD", "VQF")
@@ -134,8 +132,8 @@ def _cell(d) -> str:
 
 
 @filters.command("broad")
-@click.option("--data", "data_dir", type=click.Path(file_okay=False), default=str(DEFAULT_BROAD),
-              show_default=True, help="Folder of BROAD-format .mat / .hdf5 trials.")
+@click.option("--data", "data_dir", type=click.Path(file_okay=False), default=None,
+              help="BROAD-format .mat / .hdf5 trials (default $MARGNET_DATA/broad, else ../shared/data/broad).")
 @json_option
 @click.option("--out", "out_dir", type=OutputDir(), default=None,
               help="Folder for broad_table.csv / .md (default: next to --json; none written without either).")
@@ -158,6 +156,10 @@ def broad_cmd(data_dir, json_path, out_dir, config_path, beta, no_progress):
     if beta == 0:
         raise ConfigError("--beta must be > 0")
     fcfg = _load_filter_config(config_path)
+    if data_dir is None:
+        from margnet.core.paths import data_dir as default_data
+
+        data_dir = default_data("broad")
     result, extra = broad_table(data_dir, fcfg, beta, show_progress=not no_progress)
     t = Table(title=f"BROAD RMSE (deg) total / heading / inclination, GRD beta={beta:g}")
     cols = (*TABLE_FILTERS, "GRD-C", "published")

@@ -146,8 +146,8 @@ def _fmt_r(r) -> str:
 
 
 @rough.command("fig7", short_help="Fig. 7: rough stage on original vs bench-replayed sensor data.")
-@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False),
-              help="Folder of BROAD trials (the 'real logs').")
+@click.option("--data", "data_dir", default=None, type=click.Path(file_okay=False),
+              help="Folder of BROAD trials (the 'real logs'; default $MARGNET_DATA/broad, else ../shared/data/broad).")
 @click.option("--out", "out_dir", required=True, type=OutputDir(), help="Folder for the PNGs.")
 @click.option("--trials", default=None, help="Comma-separated trial numbers or names (default: 10,11,14,15).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
@@ -156,6 +156,7 @@ def _fmt_r(r) -> str:
 @json_option
 def fig7(data_dir, out_dir, trials, config_path, seed, json_path):
     """Fig. 7: rough estimate on original vs modelled (bench-replayed) sensor data; r, rms, N and plots."""
+    data_dir = _broad_dir(data_dir)
     import dataclasses
 
     from margnet.core.provenance import write_json_atomic
@@ -185,8 +186,8 @@ def validate():
 
 @validate.command("broad")
 @click.argument("model", type=click.Path(dir_okay=False))
-@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False),
-              help="Folder of BROAD-format .mat / .hdf5 trials.")
+@click.option("--data", "data_dir", default=None, type=click.Path(file_okay=False),
+              help="BROAD-format .mat / .hdf5 trials (default $MARGNET_DATA/broad, else ../shared/data/broad).")
 @click.option("--trials", default=None, help="Comma-separated trial numbers or names (default: all with movement).")
 @click.option("--unseen", is_flag=True, help="Skip trials the model was trained / early-stopped on (BROAD models).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
@@ -201,6 +202,7 @@ def validate_broad_cmd(model, data_dir, trials, unseen, config_path, json_path):
     overall rows of `margnet evaluate` (5/10/15 s, seeded windows, + the <filter>+bias rows),
     in the JSON as overall.model.pos_err_m and overall.baselines.
     """
+    data_dir = _broad_dir(data_dir)
     from margnet.core.provenance import write_json_atomic
     from margnet.real.validate import ValidateConfig, hkey, validate_broad
     from margnet.real.validate_flights import format_rows
@@ -285,7 +287,8 @@ def validate_flights_cmd(data_dir, model, mapping, flights, unseen, n_windows, s
 
 
 @validate.command("broad-dataset")
-@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False), help="Folder of BROAD trials.")
+@click.option("--data", "data_dir", default=None, type=click.Path(file_okay=False),
+              help="Folder of BROAD trials (default $MARGNET_DATA/broad, else ../shared/data/broad).")
 @click.option("--out", "out", required=True, type=OutputFile(), help="Dataset file to write (HDF5).")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="BroadDatasetConfig (TOML/JSON, top level or a [broad] table: trials, test_trials, "
@@ -296,6 +299,7 @@ def validate_flights_cmd(data_dir, model, mapping, flights, unseen, n_windows, s
 @json_option
 def broad_dataset_cmd(data_dir, out, config_path, test_trials, val_trials, seed, json_path):
     """Build a margnet dataset (margnet-dataset/1, for `margnet train`) from BROAD trials, split by trial."""
+    data_dir = _broad_dir(data_dir)
     import dataclasses
 
     from margnet.core.provenance import write_json_atomic
@@ -324,12 +328,14 @@ def broad_dataset_cmd(data_dir, out, config_path, test_trials, val_trials, seed,
 
 
 @validate.command("broad-truth")
-@click.option("--data", "data_dir", required=True, type=click.Path(file_okay=False), help="Folder of BROAD trials.")
+@click.option("--data", "data_dir", default=None, type=click.Path(file_okay=False),
+              help="Folder of BROAD trials (default $MARGNET_DATA/broad, else ../shared/data/broad).")
 @click.option("--trials", default=None, help="Comma-separated trial numbers or names (default: all).")
 @click.option("--rate", "rate_hz", type=float, default=100.0, show_default=True, help="Rate of the comparison (Hz).")
 @json_option
 def broad_truth_cmd(data_dir, trials, rate_hz, json_path):
     """Check the optical true acceleration against R(opt_quat) acc - g per trial (movement phase)."""
+    data_dir = _broad_dir(data_dir)
     from margnet.core.provenance import code_version, write_json_atomic
     from margnet.dataset import DatasetConfig
     from margnet.features.compute import resampler
@@ -437,3 +443,12 @@ def estimate(log, model, out_dir, mapping, init_path, reset, p0, v0, index, conf
     console.print(f"wrote {', '.join(Path(f).name for f in files.values())} to {out_dir}")
     if json_path:
         write_json_atomic(json_path, {**m, "files": files})
+
+
+def _broad_dir(data_dir):
+    """``--data`` or its default, the ``broad`` folder of ``$MARGNET_DATA`` (else ``../shared/data``)."""
+    if data_dir is not None:
+        return data_dir
+    from margnet.core.paths import data_dir as default_data
+
+    return str(default_data("broad"))

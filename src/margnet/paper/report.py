@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from margnet.core.errors import DataError
+from margnet.core.paths import paper_results_path
 from margnet.core.provenance import code_version, write_json_atomic, write_text_atomic
 
 RESULTS_FORMAT = "margnet-results/2"
@@ -44,8 +45,8 @@ PAPER_TABLES = {
 
 
 def default_paper_results_path() -> Path:
-    """``<repo>/../shared/reference/paper_results.json`` (the project's shared folder)."""
-    return Path(__file__).resolve().parents[3].parent / "shared" / "reference" / "paper_results.json"
+    """Where the paper's numbers are when no path is given (:func:`margnet.core.paths.paper_results_path`)."""
+    return paper_results_path()
 
 
 def load_paper_results(path: str | Path | None = None) -> dict:
@@ -54,7 +55,8 @@ def load_paper_results(path: str | Path | None = None) -> dict:
     try:
         doc = json.loads(p.read_text())
     except FileNotFoundError:
-        raise DataError("paper results not found (is ../shared present?)", p) from None
+        raise DataError("paper results not found (set MARGNET_PAPER_RESULTS or MARGNET_DATA, or run beside "
+                        "../shared)", p) from None
     except (OSError, ValueError) as e:
         raise DataError(f"cannot read paper results: {e}", p) from None
     for key in ("table4_cfnn1h18", "table6_cfnn2h15", "table7_position_error_m"):
