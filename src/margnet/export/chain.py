@@ -150,6 +150,33 @@ def _gather(spec: str) -> list[str]:
     return out
 
 
+def filter_constants(fc, rate: float, filters) -> list[list[str]]:
+    """The GRD / EKF settings structs of a generated chain, one block of C lines per filter in ``filters``.
+
+    ``fc`` is a :class:`~margnet.filters.FilterConfig`, ``rate`` the rate the filters run at (Hz).
+    """
+    blocks: list[list[str]] = []
+    if "grd" in filters:
+        g = fc.grd
+        blocks.append(["/* GRD settings (filter_config.grd) */",
+                       f"static const margnet_grd_cfg grd_cfg = {{{flit(g.beta)}, {flit(g.field_k)}, "
+                       f"{flit(1.0 / rate)}}};"])
+    if "ekf" in filters:
+        e = fc.ekf
+        if e.mag_ref is not None:
+            mr = np.asarray(e.mag_ref, dtype=float)
+            mr = mr / np.linalg.norm(mr)
+            ref = f"1, {{{', '.join(flit(v) for v in mr)}}}"
+        else:
+            ref = "0, {0.0f, 0.0f, 0.0f}"
+        blocks.append(["/* EKF settings (filter_config.ekf): dt, sigma_g^2, sigma_b^2, sigma_a^2, sigma_m^2, P0 */",
+                       "static const margnet_ekf_cfg ekf_cfg = {"
+                       f"{flit(1.0 / rate)}, {flit(e.gyro_noise ** 2)}, {flit(e.bias_noise ** 2)}, "
+                       f"{flit(e.acc_noise ** 2)}, {flit(e.mag_noise ** 2)}, {flit(e.init_quat_std ** 2)}, "
+                       f"{flit(e.init_bias_std ** 2)}, {ref}}};"])
+    return blocks
+
+
 def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain:
     """Generate ``margnet_filters.[ch]`` and ``margnet_chain.[ch]`` for ``est`` (see the module docstring)."""
     if not est.spec:
@@ -196,24 +223,8 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
 
     # constants of margnet_chain.c, each block followed by an empty line
     consts: list[str] = []
-    if use["grd"]:
-        g = fc.grd
-        consts += ["/* GRD settings (filter_config.grd) */",
-                   f"static const margnet_grd_cfg grd_cfg = {{{flit(g.beta)}, {flit(g.field_k)}, {flit(1.0 / rate)}}};",
-                   ""]
-    if use["ekf"]:
-        e = fc.ekf
-        if e.mag_ref is not None:
-            mr = np.asarray(e.mag_ref, dtype=float)
-            mr = mr / np.linalg.norm(mr)
-            ref = f"1, {{{', '.join(flit(v) for v in mr)}}}"
-        else:
-            ref = "0, {0.0f, 0.0f, 0.0f}"
-        consts += ["/* EKF settings (filter_config.ekf): dt, sigma_g^2, sigma_b^2, sigma_a^2, sigma_m^2, P0 */",
-                   "static const margnet_ekf_cfg ekf_cfg = {"
-                   f"{flit(1.0 / rate)}, {flit(e.gyro_noise ** 2)}, {flit(e.bias_noise ** 2)}, "
-                   f"{flit(e.acc_noise ** 2)}, {flit(e.mag_noise ** 2)}, {flit(e.init_quat_std ** 2)}, "
-                   f"{flit(e.init_bias_std ** 2)}, {ref}}};", ""]
+    for block in filter_constants(fc, rate, [k for k in ("grd", "ekf") if use[k]]):
+        consts += [*block, ""]
     if method == "butter":
         consts += [f"/* anti-alias Butterworth (order {cfg.butter_order}, -3 dB at {cfg.butter_cutoff:g} of the "
                    "output Nyquist): second-order sections [b0 b1 b2 a0 a1 a2], scipy.signal */",

@@ -36,7 +36,7 @@ import numpy as np
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.provenance import code_version
 from margnet.export.c_model import CModel, model_code
-from margnet.export.chain import ChainSettings, filters_files
+from margnet.export.chain import ChainSettings, filter_constants, filters_files
 from margnet.export.csource import ExportError, c_array, flit, render, render_lines
 from margnet.export.flops import count_flops
 from margnet.features.imuf import antialias_sos
@@ -160,26 +160,8 @@ def _const(name: str, value) -> str:
 
 
 def _filter_constants(fc, rate: float, filters: list[str]) -> list[str]:
-    """GRD / EKF settings structs (as :func:`margnet.export.chain.chain_code` writes them)."""
-    out: list[str] = []
-    if "grd" in filters:
-        g = fc.grd
-        out += ["/* GRD settings (filter_config.grd) */",
-                f"static const margnet_grd_cfg grd_cfg = {{{flit(g.beta)}, {flit(g.field_k)}, {flit(1.0 / rate)}}};"]
-    if "ekf" in filters:
-        e = fc.ekf
-        if e.mag_ref is not None:
-            mr = np.asarray(e.mag_ref, dtype=float)
-            mr = mr / np.linalg.norm(mr)
-            ref = f"1, {{{', '.join(flit(v) for v in mr)}}}"
-        else:
-            ref = "0, {0.0f, 0.0f, 0.0f}"
-        out += ["/* EKF settings (filter_config.ekf): dt, sigma_g^2, sigma_b^2, sigma_a^2, sigma_m^2, P0 */",
-                "static const margnet_ekf_cfg ekf_cfg = {"
-                f"{flit(1.0 / rate)}, {flit(e.gyro_noise ** 2)}, {flit(e.bias_noise ** 2)}, "
-                f"{flit(e.acc_noise ** 2)}, {flit(e.mag_noise ** 2)}, {flit(e.init_quat_std ** 2)}, "
-                f"{flit(e.init_bias_std ** 2)}, {ref}}};"]
-    return out
+    """GRD / EKF settings structs, as :func:`margnet.export.chain.chain_code` writes them."""
+    return [line for block in filter_constants(fc, rate, filters) for line in block]
 
 
 def _bias_words(cal: dict) -> int:
