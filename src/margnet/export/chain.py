@@ -150,6 +150,10 @@ def _gather(spec: str) -> list[str]:
     return out
 
 
+#: the names the shared decimation templates (templates/decimate_*.c) take in the paper chain
+DECIMATE_NAMES = {"n_raw": "9", "decimation": "MARGNET_DECIMATION"}
+
+
 def filter_constants(fc, rate: float, filters) -> list[list[str]]:
     """The GRD / EKF settings structs of a generated chain, one block of C lines per filter in ``filters``.
 
@@ -253,11 +257,11 @@ def chain_code(est: Estimator, model: CModel, settings: ChainSettings) -> CChain
         local_vars.append("    float imuf[4];")
         filters.append("    imuf_update(s, acc_d, gyr_d, imuf);")
     if method == "block":
-        decimation = render_lines("chain_decimate_block.c")
+        decimation = render_lines("decimate_block.c", **DECIMATE_NAMES)
     elif method == "butter":
-        decimation = render_lines("chain_decimate_butter.c", sections=ns)
+        decimation = render_lines("decimate_butter.c", sections=ns, **DECIMATE_NAMES)
     else:
-        decimation = render_lines("chain_decimate_none.c")
+        decimation = render_lines("decimate_none.c", n_raw=DECIMATE_NAMES["n_raw"])
     if n_hist > 1:
         network_input = render_lines("chain_delay_line.c", last_tap=n_hist - 1)
     else:

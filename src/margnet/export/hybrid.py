@@ -150,6 +150,10 @@ def cfnn_network(est: HybridEstimator) -> Estimator:
     return Estimator(net, identity(d), identity(3), None, names)
 
 
+#: the names the shared decimation templates (templates/decimate_*.c) take in the hybrid chain
+DECIMATE_NAMES = {"n_raw": "MARGNET_HYBRID_N_RAW", "decimation": "MARGNET_HYBRID_DECIMATION"}
+
+
 def _alpha(tau_s: float, rate_hz: float) -> float:
     """Coefficient of :func:`margnet.features.bias.lowpass`."""
     return 1.0 - exp(-1.0 / (tau_s * rate_hz))
@@ -392,11 +396,11 @@ def hybrid_code(est: HybridEstimator, settings: ChainSettings, source: str | Non
         if use["bias"] else []
 
     if method == "block":
-        decimation = render_lines("hybrid_decimate_block.c")
+        decimation = render_lines("decimate_block.c", **DECIMATE_NAMES)
     elif method == "butter":
-        decimation = render_lines("hybrid_decimate_butter.c", sections=ns)
+        decimation = render_lines("decimate_butter.c", sections=ns, **DECIMATE_NAMES)
     else:
-        decimation = render_lines("hybrid_decimate_none.c")
+        decimation = render_lines("decimate_none.c", n_raw=DECIMATE_NAMES["n_raw"])
     includes = ['#include "margnet_model.h"'] if use["cfnn"] else []
     csrc = render(HYBRID_C, version=ver, includes=includes, constants=consts, functions=funcs,
                   init_per_channel=["        s->sum[c] = 0.0f;"] if method == "block" else [], init=init,

@@ -3,7 +3,7 @@
      * (unit DC gain: y = x0 + H(x - x0)), whose start state is zero: float32 rounding then scales
      * with the signal's variation, not with offsets such as gravity or the Earth field */
     if (!s->started) {
-        for (int k = 0; k < 9; ++k) {
+        for (int k = 0; k < ${n_raw}; ++k) {
             s->x0[k] = raw[k];
             for (int i = 0; i < ${sections}; ++i) {
                 s->z[k][i][0] = 0.0f;
@@ -12,7 +12,7 @@
         }
         s->started = 1;
     }
-    for (int k = 0; k < 9; ++k) {
+    for (int k = 0; k < ${n_raw}; ++k) {
         float v = raw[k] - s->x0[k];
         for (int i = 0; i < ${sections}; ++i) {
             float y = aa_sos[i][0] * v + s->z[k][i][0];
@@ -22,7 +22,7 @@
         }
         dec[k] = v + s->x0[k];
     }
-    if (++s->count < MARGNET_DECIMATION) {
+    if (++s->count < ${decimation}) {
         return flags;
     }
     s->count = 0;

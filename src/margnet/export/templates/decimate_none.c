@@ -1,4 +1,4 @@
     /* no decimation (raw rate = NN rate) */
-    for (int k = 0; k < MARGNET_HYBRID_N_RAW; ++k) {
+    for (int k = 0; k < ${n_raw}; ++k) {
         dec[k] = raw[k];
     }
