@@ -13,14 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
-import numpy as np
-
 from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import code_version
 from margnet.dataset.file import FORMAT, file_sha256
-from margnet.dataset.splits import SPLITS, SplitConfig, assign_splits
+from margnet.dataset.splits import SPLITS, SplitConfig, assign_splits, write_splits
 from margnet.features import channels as ch
 from margnet.features.compute import ChannelConfig, process_scenario
 from margnet.features.imuf import group_delay_s
@@ -124,12 +121,10 @@ def build_dataset(db_path: str | Path, out_path: str | Path, cfg: DatasetConfig 
                 if on_scenario is not None:
                     on_scenario(i + 1, len(names), name)
             splits = assign_splits(names, lengths, cfg.split, seed)
-            sg = f.create_group("splits")
             n_of = dict(zip(names, lengths, strict=True))
             samples = {s: int(sum(n_of[x] for x in splits[s])) for s in SPLITS}
             total = sum(samples.values())
-            for s in SPLITS:
-                put(sg, s, np.array(splits[s], dtype=h5py.string_dtype("utf-8")), samples=samples[s])
+            write_splits(f, splits, samples)
     return {
         "out": str(out_path), "source_db": str(db_path), "rate_hz": rate, "decimation": int(factor),
         "scenarios": {s: len(splits[s]) for s in SPLITS}, "samples": samples,

@@ -5,9 +5,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import h5py
 import numpy as np
 
 from margnet.core.errors import DataError
+from margnet.io.h5 import put
 
 #: Split names, in storage and ``"all"`` order.
 SPLITS = ("train", "validation", "test")
@@ -131,3 +133,10 @@ def assign_splits(names: Sequence[str], lengths: Sequence[int], fractions: Split
             where[i] = b
         best = cost(cur)
     return {s: [names[i] for i in order if where[i] == j] for j, s in enumerate(SPLITS)}
+
+
+def write_splits(f, names: dict[str, list[str]], samples: dict[str, int]) -> None:
+    """The ``/splits/<split>`` datasets of a dataset file: scenario names (UTF-8) in split order, with sample counts."""
+    sg = f.create_group("splits")
+    for s in SPLITS:
+        put(sg, s, np.array(names[s], dtype=h5py.string_dtype("utf-8")), samples=int(samples[s]))

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from margnet.core.config import to_dict
@@ -38,6 +37,7 @@ from margnet.core.errors import ConfigError, DataError
 from margnet.core.frames import quat_to_euler
 from margnet.core.provenance import code_version
 from margnet.dataset import FORMAT, SPLITS, DatasetConfig, assign_splits, file_sha256
+from margnet.dataset.splits import write_splits
 from margnet.features import channels as ch
 from margnet.features.compute import align_heading, record_channels, resampler
 from margnet.io.broad import BroadTrial, list_broad_trials, read_broad
@@ -221,12 +221,8 @@ def build_broad_dataset(data_dir: str | Path, out_path: str | Path, cfg: BroadDa
         put_json_attr(fh, "resample", desc)
         put_json_attr(fh, "columns", ch.columns_attr(f + x for f in cfg.dataset.filters for x in "eqa"))
         put_json_attr(fh, "trial_splits", tsplits)
-        sg = fh.create_group("splits")
-        samples = {}
-        for s in SPLITS:
-            lst = [sname for tname in tsplits[s] for sname in seg_names[tname]]
-            samples[s] = int(sum(info[t]["samples"] for t in tsplits[s]))
-            put(sg, s, np.array(lst, dtype=h5py.string_dtype("utf-8")), samples=samples[s])
+        samples = {s: int(sum(info[t]["samples"] for t in tsplits[s])) for s in SPLITS}
+        write_splits(fh, {s: [sn for tn in tsplits[s] for sn in seg_names[tn]] for s in SPLITS}, samples)
     total = sum(samples.values())
     return {"out": str(out_path), "source": str(data_dir), "rate_hz": rate, "resample": desc,
             "trials": {s: tsplits[s] for s in SPLITS}, "samples": samples,

@@ -31,13 +31,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from margnet.core.config import to_dict
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.provenance import code_version
 from margnet.dataset import FORMAT, SPLITS, assign_splits
+from margnet.dataset.splits import write_splits
 from margnet.features import channels as ch
 from margnet.features.imuf import group_delay_s
 from margnet.io.h5 import h5_create, put, put_json_attr
@@ -196,12 +196,8 @@ def build_flight_dataset(sources, out_path, cfg: FlightsetConfig | None = None, 
         put_json_attr(fh, "flight_splits", splits)
         put_json_attr(fh, "trial_splits", splits)
         put_json_attr(fh, "flights", per)
-        sg = fh.create_group("splits")
-        samples = {}
-        for s in SPLITS:
-            lst = [x for n in splits[s] for x in seg_names[n]]
-            samples[s] = int(sum(per[n]["samples"] for n in splits[s]))
-            put(sg, s, np.array(lst, dtype=h5py.string_dtype("utf-8")), samples=samples[s])
+        samples = {s: int(sum(per[n]["samples"] for n in splits[s])) for s in SPLITS}
+        write_splits(fh, {s: [x for n in splits[s] for x in seg_names[n]] for s in SPLITS}, samples)
     total = sum(samples.values())
     return {"out": str(out_path), "sources": [str(p) for p in sources], "kind": "flights", "rate_hz": rates[0],
             "flights": splits, "samples": samples, "fractions": {s: samples[s] / total for s in SPLITS},
