@@ -459,3 +459,21 @@ def test_sigterm_handler_is_restored_after_main(tiny, tmp_path):
     before = signal.getsignal(signal.SIGTERM)
     assert main(["simulate", "--config", str(tiny), "--quiet", "--workers", "1", "--out", str(tmp_path / "a.h5")]) == 0
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_swallowed_termination_still_never_publishes(tmp_path):
+    # Python drops an exception raised in a GC / weakref callback: a SIGTERM landing there is only
+    # recorded, and the next commit point (the rename of an output) raises it instead
+    from margnet.core.provenance import Terminated, atomic_path, note_termination
+
+    out = tmp_path / "x.bin"
+    note_termination(15)
+    try:
+        with pytest.raises(Terminated), atomic_path(out) as tmp:
+            tmp.write_bytes(b"done")
+    finally:
+        note_termination(None)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    with atomic_path(out) as tmp:  # no termination recorded: published as usual
+        tmp.write_bytes(b"done")
+    assert out.read_bytes() == b"done"

@@ -21,6 +21,7 @@ import click
 
 from margnet import __version__
 from margnet.core.errors import MargnetError
+from margnet.core.provenance import Terminated, note_termination, raise_if_terminated  # noqa: F401 (margnet.cli.Terminated)
 
 # name -> (module, attribute, one-line help shown by `margnet --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -100,14 +101,6 @@ def version_cmd():
     click.echo(code_version())
 
 
-class Terminated(KeyboardInterrupt):
-    """Raised in the main thread by SIGTERM / SIGHUP: unwinds like Ctrl-C, so every cleanup runs."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
 @contextlib.contextmanager
 def _terminate_as_interrupt():
     """SIGTERM and SIGHUP raise :class:`Terminated` (once; later ones wait for the cleanup to end).
@@ -119,11 +112,13 @@ def _terminate_as_interrupt():
         yield
         return
     fired = []
+    note_termination(None)
 
     def handler(signum, frame):
         if fired:
             return  # the first one's cleanup is running; SIGKILL still ends it
         fired.append(signum)
+        note_termination(signum)
         raise Terminated(signum)
 
     old = {}
@@ -132,7 +127,9 @@ def _terminate_as_interrupt():
             old[sig] = signal.signal(sig, handler)
     try:
         yield
+        raise_if_terminated()  # the signal's exception was swallowed (a GC callback): still abort
     finally:
+        note_termination(None)
         for sig, h in old.items():
             signal.signal(sig, h)
 

@@ -333,6 +333,36 @@ def _keep(tmp: Path, final: Path) -> Path:
     return cand
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread by SIGTERM / SIGHUP: unwinds like Ctrl-C, so every cleanup runs.
+
+    Python drops an exception raised while a garbage-collector or weakref callback runs, so a
+    signal arriving there would be lost: the handler also records it (:func:`note_termination`),
+    and :func:`atomic_path` and the CLI re-raise it (:func:`raise_if_terminated`) before an
+    output is put in place or a command reports success.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_TERMINATION: list[int] = []
+
+
+def note_termination(signum: int | None) -> None:
+    """Record a terminating signal (``None`` clears the record, when a command starts)."""
+    _TERMINATION.clear()
+    if signum is not None:
+        _TERMINATION.append(int(signum))
+
+
+def raise_if_terminated() -> None:
+    """Raise :class:`Terminated` when a terminating signal was recorded."""
+    if _TERMINATION:
+        raise Terminated(_TERMINATION[0])
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -366,6 +396,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         os.umask(umask)
         try:
             yield tmp
+            raise_if_terminated()  # a termination swallowed on the way (see Terminated) never publishes
             if tmp.exists():
                 os.chmod(tmp, 0o666 & ~umask)
             if why is None:
