@@ -292,9 +292,11 @@ def write_tum(path: str | Path, t_s, pos_m, quat_wxyz=None) -> Path:
         raise DataError("TUM writer: time is not strictly increasing", path)
     q = quat_normalize(q) if n else q
     rows = np.concatenate([t[:, None], p, q[:, 1:], q[:, :1]], axis=1)  # w last
-    lines = [TUM_HEADER] + [" ".join(repr(float(v)) for v in row) for row in rows]
+    # one `%` format per row on tolist() floats (%r is repr): the same text as joining repr() of each
+    # value, ~2x faster on the 10^5-10^6 rows of a long log
+    fmt = " ".join(["%r"] * 8)
     with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
+        tmp.write_text("\n".join([TUM_HEADER] + [fmt % tuple(r) for r in rows.tolist()]) + "\n")
     return Path(path)
 
 

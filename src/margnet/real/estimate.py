@@ -372,6 +372,28 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
     return estimate_record(est, rec, cfg, states, log=log, index=index, t0=t0).to_dict()
 
 
+CSV_COLUMNS = ("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "vel_x_mps", "vel_y_mps", "vel_z_mps",
+               "pos_x_m", "pos_y_m", "pos_z_m", "window", "rest")
+
+
+def _write_csv(fh, t, a, v, p, window, rest, chunk: int = 1 << 16) -> None:
+    """``estimate.csv``: the header, then one row per sample, floats as ``repr`` (shortest round trip).
+
+    The bytes :mod:`csv`'s writer gave with ``repr(float(x))`` cells (``\\r\\n`` line ends), ~2x faster:
+    one ``%`` format per row on ``tolist()`` values (Python floats, so ``%r`` is ``repr``), written
+    ``chunk`` rows at a time so the text never holds more than a chunk. The float formatting itself
+    (~0.7 us a number) is what remains.
+    """
+    fh.write(",".join(CSV_COLUMNS) + "\r\n")
+    row = ",".join(["%r"] * 10 + ["%d", "%d"]) + "\r\n"
+    for s in range(0, t.shape[0], chunk):
+        e = min(t.shape[0], s + chunk)
+        vals = np.column_stack([t[s:e], a[s:e], v[s:e], p[s:e]]).tolist()
+        tail = zip(np.asarray(window[s:e], dtype=np.int64).tolist(), np.asarray(rest[s:e], dtype=np.int64).tolist(),
+                   strict=True)
+        fh.write("".join([row % (*x, w, r) for x, (w, r) in zip(vals, tail, strict=True)]))
+
+
 def write_outputs(res: dict | EstimateRecord, out_dir, plot: bool = True) -> dict[str, str]:
     """``estimate.csv``, ``estimate.h5``, ``trajectory.tum`` (and ``estimate.png``) in ``out_dir``, atomically.
 
@@ -388,12 +410,7 @@ def write_outputs(res: dict | EstimateRecord, out_dir, plot: bool = True) -> dic
     t, a, v, p = res["t_s"], res["acc_mps2"], res["vel_mps"], res["pos_m"]
     files = {"csv": str(d / "estimate.csv"), "h5": str(d / "estimate.h5"), "tum": str(d / "trajectory.tum")}
     with atomic_path(files["csv"]) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "vel_x_mps", "vel_y_mps", "vel_z_mps",
-                    "pos_x_m", "pos_y_m", "pos_z_m", "window", "rest"])
-        for i in range(t.shape[0]):
-            w.writerow([repr(float(t[i]))] + [repr(float(x)) for x in (*a[i], *v[i], *p[i])]
-                       + [int(res["window"][i]), int(res["rest"][i])])
+        _write_csv(fh, t, a, v, p, res["window"], res["rest"])
     with h5_create(files["h5"]) as f:
         f.attrs["format"] = FORMAT
         f.attrs["code_version"] = code_version()
