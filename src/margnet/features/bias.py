@@ -294,24 +294,36 @@ def _baro_kernel(a_z, baro, dt, r, q_a, q_b):  # pragma: no cover - numba
     Q[0, 0] = 0.25 * dt**4 * q_a
     Q[1, 1] = dt * dt * q_a
     Q[2, 2] = q_b * dt
+    # scratch allocated once: `F @ p @ F.T + Q` and a tuple per step allocated ~1 us a sample; the
+    # written-out products give the same numbers to float rounding (~1e-16 relative: BLAS may fuse)
+    fp = np.empty((3, 3))
+    kg = np.empty(3)
+    row = np.empty(3)
     for k in range(n):
         if k > 0:
             u = a_z[k - 1]
             y0 = x0 + dt * x1 - 0.5 * dt * dt * x2 + 0.5 * dt * dt * u
             y1 = x1 - dt * x2 + dt * u
             x0, x1 = y0, y1
-            p = F @ p @ F.T + Q
+            for i in range(3):  # P <- F P F^T + Q
+                for j in range(3):
+                    fp[i, j] = F[i, 0] * p[0, j] + F[i, 1] * p[1, j] + F[i, 2] * p[2, j]
+            for i in range(3):
+                for j in range(3):
+                    p[i, j] = (fp[i, 0] * F[j, 0] + fp[i, 1] * F[j, 1] + fp[i, 2] * F[j, 2]) + Q[i, j]
         s = p[0, 0] + r
-        k0, k1, k2 = p[0, 0] / s, p[1, 0] / s, p[2, 0] / s
+        kg[0] = p[0, 0] / s
+        kg[1] = p[1, 0] / s
+        kg[2] = p[2, 0] / s
         innov = baro[k] - x0
-        x0 += k0 * innov
-        x1 += k1 * innov
-        x2 += k2 * innov
-        row = p[0].copy()
-        for i in range(3):
-            ki = (k0, k1, k2)[i]
+        x0 += kg[0] * innov
+        x1 += kg[1] * innov
+        x2 += kg[2] * innov
+        for j in range(3):
+            row[j] = p[0, j]
+        for i in range(3):  # P <- (I - K H) P with H = [1, 0, 0]
             for j in range(3):
-                p[i, j] -= ki * row[j]
+                p[i, j] -= kg[i] * row[j]
         states[k, 0] = x0
         states[k, 1] = x1
         states[k, 2] = x2

@@ -27,6 +27,7 @@ Table 5 prints m/s^2.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from scipy import signal
 
@@ -178,7 +179,44 @@ def block_end_indices(n: int, factor: int) -> np.ndarray:
     return np.arange(n // factor) * factor + (factor - 1)
 
 
-def decimate(x, factor: int, method: str = "block", order: int = 4, cutoff: float = 0.8) -> np.ndarray:
+#: Raw samples per piece in :func:`decimate`: its temporaries stay this size however long the log.
+DECIMATE_CHUNK = 1 << 18
+
+
+@numba.njit(cache=True)
+def _block_mean(a, factor):  # pragma: no cover - numba
+    """Mean of each block of ``factor`` rows of ``a`` (M * factor, C), C >= 2, summed in row order.
+
+    The same additions in the same order as ``a.reshape(M, factor, C).mean(axis=1)`` (numpy adds a
+    strided axis row by row, then divides by the count), so the same bits, without its slow strided
+    reduction (~6x faster on (N, 3) sensor arrays).
+    """
+    m = a.shape[0] // factor
+    out = np.empty((m, a.shape[1]))
+    for i in range(m):
+        b = i * factor
+        for j in range(a.shape[1]):
+            s = a[b, j]
+            for k in range(1, factor):
+                s += a[b + k, j]
+            out[i, j] = s / factor
+    return out
+
+
+def _block_means(a: np.ndarray, factor: int) -> np.ndarray:
+    """``a[:M D].reshape(M, D, ...).mean(axis=1)`` for an (N, ...) array, bit for bit."""
+    m = a.shape[0] // factor
+    tail = a.shape[1:]
+    width = int(np.prod(tail)) if tail else 1
+    if width == 1:
+        # one column: numpy reduces a contiguous axis pairwise, a different order; keep numpy's
+        return a[: m * factor].reshape((m, factor) + tail).mean(axis=1)
+    flat = np.ascontiguousarray(a[: m * factor]).reshape(m * factor, width)
+    return _block_mean(flat, factor).reshape((m,) + tail)
+
+
+def decimate(x, factor: int, method: str = "block", order: int = 4, cutoff: float = 0.8,
+             chunk: int = DECIMATE_CHUNK) -> np.ndarray:
     """Causal anti-aliased decimation of ``x`` (N, ...) by ``factor`` along axis 0.
 
     Output sample ``j`` belongs to the instant of raw sample ``(j + 1) D - 1`` (the
@@ -194,6 +232,10 @@ def decimate(x, factor: int, method: str = "block", order: int = 4, cutoff: floa
     method ``"butter"``: a Butterworth low-pass (:func:`antialias_sos`) run causally
     (``sosfilt``, state initialised as if the first sample had always been there),
     then sampled at the block ends. Steeper stop band, frequency-dependent delay.
+
+    The signal goes through in pieces of about ``chunk`` raw samples (whole blocks; the
+    Butterworth state carried from piece to piece), so the temporaries stay that size on a long
+    log; the output is the same, bit for bit, as one pass over the whole signal (tested).
     """
     a = np.asarray(x, dtype=np.float64)
     if int(factor) != factor or factor < 1:
@@ -201,20 +243,29 @@ def decimate(x, factor: int, method: str = "block", order: int = 4, cutoff: floa
     factor = int(factor)
     if method not in METHODS:
         raise ConfigError(f"unknown anti-alias method {method!r} (valid: {', '.join(METHODS)})")
-    check_finite("signal to decimate", a)
+    check_finite("signal to decimate", a)  # whole: its message counts and places the bad values
     n = a.shape[0]
     m = n // factor
     if factor == 1:
         return a.copy()
+    step = max(1, int(chunk) // factor) * factor  # whole blocks per piece
+    out = np.empty((m,) + a.shape[1:])
     if method == "block":
-        return a[: m * factor].reshape((m, factor) + a.shape[1:]).mean(axis=1)
+        for s in range(0, m * factor, step):
+            piece = a[s:min(s + step, m * factor)]
+            out[s // factor:s // factor + piece.shape[0] // factor] = _block_means(piece, factor)
+        return out
     sos = antialias_sos(factor, order, cutoff)
     if n == 0:
         return a[:0].copy()
     # zi per section and per channel: steady state for a constant input equal to x[0]
     zi = signal.sosfilt_zi(sos).reshape((sos.shape[0], 2) + (1,) * (a.ndim - 1)) * a[0]
-    y, _ = signal.sosfilt(sos, a, axis=0, zi=zi)
-    return y[block_end_indices(n, factor)]
+    for s in range(0, n, step):
+        piece = a[s:s + step]
+        y, zi = signal.sosfilt(sos, piece, axis=0, zi=zi)
+        # block ends inside this piece (a piece starts at a block start: step is whole blocks)
+        out[s // factor:s // factor + piece.shape[0] // factor] = y[factor - 1::factor][: piece.shape[0] // factor]
+    return out
 
 
 def group_delay_s(factor: int, raw_rate_hz: float, method: str = "block", order: int = 4,

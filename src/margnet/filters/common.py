@@ -116,24 +116,38 @@ def check_marg(marg: MargRecord, need_mag: bool, name: str) -> tuple[np.ndarray,
         raise DataError(f"{name}: needs gyroscope and accelerometer channels", src)
     if need_mag and mag is None:
         raise DataError(f"{name}: needs a magnetometer channel (use the 6-axis variant {name}6)", src)
-    if not np.any(np.all(np.isfinite(gyr), axis=1)):
+    if _nb_first_row(gyr, gyr, False, False) < 0:
         raise DataError(f"{name}: the gyroscope holds no finite sample", src)
-    acc_ok = np.all(np.isfinite(acc), axis=1) & np.any(acc != 0, axis=1)
-    if not acc_ok.any():
+    if _nb_first_row(acc, acc, True, False) < 0:
         raise DataError(f"{name}: the accelerometer holds no finite, non-zero sample", src)
-    if need_mag:
-        mag_ok = np.all(np.isfinite(mag), axis=1) & np.any(mag != 0, axis=1)
-        if not (acc_ok & mag_ok).any():
-            raise DataError(f"{name}: no sample has both a valid accelerometer and magnetometer reading", src)
+    if need_mag and first_init_index(acc, mag) < 0:
+        raise DataError(f"{name}: no sample has both a valid accelerometer and magnetometer reading", src)
     return gyr, acc, (mag if need_mag else None)
 
 
+@njit(cache=True)
+def _nb_first_row(a, b, nonzero, with_b):  # pragma: no cover - numba
+    """First row of ``a`` (N, 3) that is finite (and, with ``nonzero``, not all zero), and so is ``b``'s
+    row when ``with_b``; -1 when none. A scan that stops at the first hit: on a clean record that
+    is row 0, where the numpy masks (``np.all(np.isfinite(a), axis=1)``, ...) cost ~50 ms a
+    filter run on a 1-hour log."""
+    for i in range(a.shape[0]):
+        if nonzero:
+            ok = nb_valid3(a[i, 0], a[i, 1], a[i, 2])
+        else:
+            ok = nb_finite3(a[i, 0], a[i, 1], a[i, 2])
+        if ok and with_b:
+            ok = nb_valid3(b[i, 0], b[i, 1], b[i, 2])
+        if ok:
+            return i
+    return -1
+
+
 def first_init_index(acc: np.ndarray, mag: np.ndarray | None) -> int:
-    """Index of the first sample usable for initialisation (valid acc, and mag when given)."""
-    ok = np.all(np.isfinite(acc), axis=1) & np.any(acc != 0, axis=1)
-    if mag is not None:
-        ok &= np.all(np.isfinite(mag), axis=1) & np.any(mag != 0, axis=1)
-    return int(np.argmax(ok)) if ok.any() else -1
+    """Index of the first sample usable for initialisation (valid acc, and mag when given); -1 if none."""
+    a = np.ascontiguousarray(acc, dtype=np.float64)
+    return int(_nb_first_row(a, a if mag is None else np.ascontiguousarray(mag, dtype=np.float64), True,
+                             mag is not None))
 
 
 def as_quat0(q0) -> np.ndarray:
