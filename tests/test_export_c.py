@@ -119,12 +119,46 @@ def test_counted_flops_follow_the_layer_shapes(arch, hidden, const_col):
         assert m.flops == 5449 - 71 - 3 * 16 - 3 * 3 == 5321
 
 
+def _padded_flops(est, m) -> int:
+    """Closed form of the exported (vectorised) forward pass: every padded lane of a layer does the work of a neuron."""
+    from margnet.nn.models import layer_sources
+
+    nk, taps = est.in_scale.n_kept, len(est.arch.delays)
+    sizes = [*est.arch.hidden, 3]
+    n = 0
+    for k, w in enumerate(m.widths, start=1):
+        has_in, prev = layer_sources(est.arch, k)
+        n += 2 * w * ((nk * taps if has_in else 0) + sum(sizes[l - 1] for l in prev))
+    return n + 4 * sum(m.widths[:-1]) + 3 * nk * taps + 3 * 3
+
+
+@pytest.mark.parametrize("arch,hidden,const_col", [("cfnn2", 34, None), ("cfnn1", 18, 4), ("ftdnn", 10, None),
+                                                   ("cfnn2", 3, None)])
+def test_exported_loops_are_padded_and_unrolled(arch, hidden, const_col):
+    est = task_model(arch, hidden, const_col=const_col)
+    m = xc.model_code(est)
+    assert m.vectorised and all(w % xc.LANES == 0 for w in m.widths)
+    assert m.widths == [-(-s // xc.LANES) * xc.LANES for s in [*est.arch.hidden, 3]]
+    assert m.flops_executed == _padded_flops(est, m) >= m.flops
+    src = m.files[xc.MODEL_C]
+    assert "expf(" not in src.split("margnet_logsig(float z)")[1] and "margnet_logsig(" in src and "<math.h>" not in src
+    plain = xc.model_code(est, vectorised=False)
+    assert plain.flops == plain.flops_executed == m.flops and "expf(" in plain.files[xc.MODEL_C]
+
+
 @pytest.mark.skipif(shutil.which("g++") is None, reason="g++ not installed: no dynamic FLOP count")
 @pytest.mark.parametrize("arch", ["cfnn2", "ftdnn"])
-def test_counted_flops_equal_executed_operations(tmp_path, arch):
-    """Compile margnet_model.c as C++ with float replaced by a counting type: every executed op is counted."""
+@pytest.mark.parametrize("vectorised", [False, True], ids=["plain", "vectorised"])
+def test_counted_flops_equal_executed_operations(tmp_path, arch, vectorised):
+    """Compile margnet_model.c as C++ with float replaced by a counting type: every executed op is counted.
+
+    The exported (vectorised) form counts ``margnet_logsig`` as the 4 FLOPs of the formula; the harness
+    also counts the float operations one call of it executes (its polynomial exp)."""
     est = task_model(arch, 9, const_col=3)
-    m, _ = write_c(est, tmp_path, chain=False)
+    m = xc.model_code(est, vectorised=vectorised)
+    xb.write_files(m.files, tmp_path)
+    logsig_ops = "CF z(0.3f); long n0 = n_ops; (void)margnet_logsig(z); long k = n_ops - n0;" if vectorised \
+        else "long k = 4;"
     (tmp_path / "count.cpp").write_text(r"""
 #include <cmath>
 #include <cstdio>
@@ -149,14 +183,22 @@ int main() {
     CF in[MARGNET_N_IN], out[MARGNET_N_OUT];
     for (int k = 0; k < MARGNET_N_IN; ++k) in[k] = CF(0.25f * (float)k);
     margnet_forward(in, out);
-    std::printf("%ld\n", n_ops);
+    long total = n_ops;
+    LOGSIG_OPS
+    std::printf("%ld %ld\n", total, k);
     return 0;
 }
-""")
+""".replace("LOGSIG_OPS", logsig_ops))
     subprocess.run(["g++", "-std=c++11", "-O0", f"-I{tmp_path}", str(tmp_path / "count.cpp"), "-o",
                     str(tmp_path / "count")], check=True, capture_output=True)
-    executed = int(subprocess.run([str(tmp_path / "count")], capture_output=True, text=True, check=True).stdout)
-    assert executed == m.flops
+    out = subprocess.run([str(tmp_path / "count")], capture_output=True, text=True, check=True).stdout
+    executed, per_logsig = (int(v) for v in out.split())
+    n_logsig = sum(m.widths[:-1])
+    assert executed == m.flops_executed + n_logsig * (per_logsig - 4)
+    if not vectorised:
+        assert executed == m.flops
+    else:
+        assert per_logsig == 24  # clamp-free float work of one call: 2 + 2 + 13 (polynomial) + 1 + 2 + ... (C text)
 
 
 # --- the network in C ----------------------------------------------------------------------
@@ -196,14 +238,14 @@ def test_c_network_matches_python(tmp_path, arch, hidden, const_col, rng):
 
 
 @needs_gcc
-def test_model_code_has_no_globals_no_malloc_only_expf(tmp_path):
+def test_model_code_has_no_globals_no_malloc_no_library_call(tmp_path):
     est = task_model("cfnn2", 12, const_col=0)
     write_c(est, tmp_path, chain=False)
     src = (tmp_path / xc.MODEL_C).read_text()
     assert "malloc" not in src and "double" not in src
     rep = xb.object_report(tmp_path, groups={"model": [xc.MODEL_C]})
     assert rep["mutable_globals"] == []
-    assert rep["undefined"] == ["expf"]
+    assert rep["undefined"] == []  # margnet_logsig instead of expf; memcpy of 4 bytes is inlined
     assert rep["model"]["rodata"] >= 4 * est.n_params  # the weights are read-only data
     hdr = (tmp_path / xc.MODEL_H).read_text()
     for j, c in enumerate(ch.columns("AccGyrMagGRDeIMUf")):

@@ -18,8 +18,10 @@ _TOKEN_RE = re.compile(r"""
   | (?P<op>\+\+|--|\+=|-=|\*=|/=|==|!=|<=|>=|&&|\|\||->|[-+*/=<>!(){}\[\];,?:&|%.~^])
   | (?P<ws>\s+)
 """, re.VERBOSE)
-#: libm calls counted as one FLOP each (the paper counts exp as one).
-MATH_CALLS = {"expf", "sqrtf", "atan2f", "fabsf", "exp", "sqrt"}
+#: Calls counted as FLOPs: libm functions as one each (the paper counts exp as one), and the exported
+#: network's ``margnet_logsig`` as the 4 of ``1 / (1 + exp(-z))`` in that convention (negate, exp, add,
+#: divide; its polynomial exp executes more, see docs/export.md).
+MATH_CALLS = {"expf": 1, "sqrtf": 1, "atan2f": 1, "fabsf": 1, "exp": 1, "sqrt": 1, "margnet_logsig": 4}
 _UNARY_AFTER = {None, "(", "=", ",", "+=", "-=", "*=", "/=", "+", "-", "*", "/", "return", "?", ":", "[", "{", ";"}
 
 
@@ -67,7 +69,7 @@ def _ops_in_statement(toks: list[str]) -> int:
         elif t in ("++", "--", "%", "<<", ">>"):
             raise ExportError(f"FLOP counter: unexpected integer operator {t!r} outside a loop header")
         elif t in MATH_CALLS and i + 1 < len(flat) and flat[i + 1] == "(":
-            n += 1
+            n += MATH_CALLS[t]
         prev = t
     return n
 
@@ -77,8 +79,8 @@ def count_flops(src: str, function: str, defines: dict[str, int] | None = None) 
 
     Counts, in the function's body, every ``+ - * /`` (binary, unary minus, compound
     assignment) and every call of :data:`MATH_CALLS` outside array subscripts, each times
-    the trip counts of the enclosing ``for (int v = A; v < B; ++v)`` loops (``A``, ``B``
-    integer literals or names in ``defines``). Loop headers are integer work and not
+    the trip counts of the enclosing ``for (int v = A; v < B; ++v)`` (or ``v += K``) loops (``A``,
+    ``B``, ``K`` integer literals or names in ``defines``). Loop headers are integer work and not
     counted. Anything else that would make the count ambiguous (``while``, ``if``, ``goto``,
     calls of other functions) raises :class:`ExportError`, so the count cannot silently
     be wrong for the code :mod:`margnet.export.c_model` emits.
@@ -131,10 +133,13 @@ def count_flops(src: str, function: str, defines: dict[str, int] | None = None) 
             init, cond, step = hdr[:s1], hdr[s1 + 1:s2], hdr[s2 + 1:]
             if init[:1] == ["int"]:
                 init = init[1:]
-            if (len(init) != 3 or init[1] != "=" or len(cond) != 3 or cond[0] != init[0] or cond[1] != "<"
-                    or step not in (["++", init[0]], [init[0], "++"])):
-                raise ExportError(f"FLOP counter: loop {' '.join(hdr)!r} is not 'v = A; v < B; ++v'")
-            trips = max(0, value(cond[2]) - value(init[2]))
+            var = init[0] if init else None
+            plus = len(step) == 3 and step[:2] == [var, "+="]
+            stride = value(step[2]) if plus else 1
+            if (len(init) != 3 or init[1] != "=" or len(cond) != 3 or cond[0] != var or cond[1] != "<"
+                    or not (plus or step in (["++", var], [var, "++"])) or stride < 1):
+                raise ExportError(f"FLOP counter: loop {' '.join(hdr)!r} is not 'v = A; v < B; ++v' (or v += K)")
+            trips = max(0, -(-(value(cond[2]) - value(init[2])) // stride))
             n, j = statement(hdr_end + 1)
             return trips * n, j
         if t in ("if", "while", "do", "goto", "switch", "return"):

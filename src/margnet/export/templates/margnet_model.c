@@ -2,8 +2,9 @@
  * Tensor names follow MATLAB (IW{m}: input weight of layer m, LW{m}_{l}: layer l -> m, b{m}: bias);
  * the arrays are the model file's float64 tensors rounded to float32. */
 #include "margnet_model.h"
-#include <math.h>
+${includes}
 
 ${constants}
+${helpers}
 
 ${forward}

@@ -5,7 +5,7 @@
  *   in  : raw channels (SI units, as the dataset stores them), delay-major:
  *         in[t * MARGNET_N_CH + c] = channel c of the sample t steps ago.
  *   out : true external acceleration [X, Y, Z], m/s^2, world ENU (gravity removed).
- * Pure function: no global state, no allocation; needs expf from libm.
+ * Pure function: no global state, no allocation; ${needs}.
  *
  * Channel order of in[]:
 ${channel_table}
