@@ -3,7 +3,11 @@
 Prints, all measured in this run:
 
 1. LM time per epoch on the training split (175 000 samples by default): the ``J^T J``
-   accumulation plus the accepted step, on CPU (and CUDA when torch sees a GPU);
+   accumulation plus the accepted step, for the float64 reference (full Jacobian, ``dsyrk``),
+   the factored path in float64 and the fast path (factored, float32 chunk products), and on
+   CUDA when torch sees a GPU; each with its fraction of this run's large-GEMM rate; then
+   ``--lm-quality-epochs`` epochs of LM on the reference and the fast path from the same
+   start: accepted steps, MSE and test r(A) of both;
 2. LM quality: LM trained until it stops or ``--lm-max-time`` s, its test r(A);
 3. the fast trainer's time to reach within ``--tol`` (0.005) of LM's test r(A), for each
    method (subsampled LM, Adam, L-BFGS) — the test r is probed after every epoch for this
@@ -48,10 +52,7 @@ def r_all(Y, P) -> float:
     return pearson_r(Y.ravel(order="F"), P.ravel(order="F"))
 
 
-def lm_epoch_time(data, device: str, epochs: int) -> dict:
-    """Seconds per LM epoch (J^T J over the training split + the mu loop), median of ``epochs``."""
-    import torch
-
+def _lm_problem(data, device: str, **cfg):
     from margnet.nn import MinMax, Network, architecture, initialize
     from margnet.nn.lm import LMConfig, LMTrainer
 
@@ -60,7 +61,17 @@ def lm_epoch_time(data, device: str, epochs: int) -> dict:
     U, T = s_in.apply(X), s_out.apply(Y)
     net = Network(architecture("cfnn2", 34), U.shape[1], 3)
     initialize(net, np.stack([U.min(0), U.max(0)], 1), 0)
-    lm = LMTrainer(net, s_out.gain, (U, T), None, LMConfig(device=device))
+    return LMTrainer(net, s_out.gain, (U, T), None, LMConfig(device=device, **cfg)), net
+
+
+def lm_epoch_time(data, device: str, epochs: int, **cfg) -> dict:
+    """Seconds per LM epoch (J^T J over the training split + the mu loop), median of ``epochs``.
+
+    ``cfg``: LMConfig keys selecting the path (``jtj``, ``jtj_dtype``).
+    """
+    import torch
+
+    lm, net = _lm_problem(data, device, **cfg)
     x = torch.as_tensor(net.get_flat(), device=lm.device)
     mu, times, jj_times = 1e-3, [], []
     threads = torch.get_num_threads()
@@ -85,8 +96,56 @@ def lm_epoch_time(data, device: str, epochs: int) -> dict:
             times.append(time.perf_counter() - t0)
     finally:
         torch.set_num_threads(threads)
-    return {"device": str(lm.device), "samples": int(U.shape[0]), "parameters": net.n_params,
-            "s_per_epoch": float(np.median(times)), "s_jtj": float(np.median(jj_times)), "epochs_timed": epochs}
+    mads = lm.factored.multiply_adds_per_sample() if lm.factored is not None else 3 * net.n_params ** 2 // 2
+    return {"device": str(lm.device), "samples": int(lm.train.n), "parameters": net.n_params,
+            "s_per_epoch": float(np.median(times)), "s_jtj": float(np.median(jj_times)), "epochs_timed": epochs,
+            "jtj_multiply_adds": int(mads) * int(lm.train.n)}
+
+
+def machine_rate(n: int = 3000) -> dict:
+    """Attainable BLAS rate of this machine now: a large float64 and float32 GEMM (FLOP/s, best of 3)."""
+    rng = np.random.default_rng(0)
+    out = {}
+    for name, dt in (("dgemm_flops", np.float64), ("sgemm_flops", np.float32)):
+        A, B = rng.random((n, n)).astype(dt), rng.random((n, n)).astype(dt)
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            A @ B
+            best = min(best, time.perf_counter() - t0)
+        out[name] = 2 * n ** 3 / best
+    return out
+
+
+def lm_quality(data, epochs: int) -> dict:
+    """The same LM epochs on the dense float64 path and the fast path: steps, MSE, test r(A)."""
+    from margnet.nn import Estimator
+    from margnet.nn.lm import train_lm
+
+    out = {"epochs": epochs}
+    for key, cfg in (("float64", {"jtj": "dense"}), ("fast", {"jtj": "factored", "jtj_dtype": "float32"})):
+        lm, net = _lm_problem(data, "cpu", **cfg)
+        t0 = time.perf_counter()
+        res = train_lm(net, 1.0 / lm.w.numpy(), (lm.train.U.numpy(), lm.train.T.numpy()), None,
+                       lm.cfg.__class__(**{**lm.cfg.__dict__, "epochs": epochs}))
+        wall = time.perf_counter() - t0
+        out[key] = {"perf": [h["perf"] for h in res.history], "mu": [h["mu"] for h in res.history],
+                    "wall_s": wall, "flat": res.flat}
+    ref, fast = out["float64"], out["fast"]
+    out["same_accepted_steps"] = ref["mu"] == fast["mu"]
+    out["max_rel_perf_diff"] = float(np.max(np.abs(np.array(fast["perf"]) - ref["perf"]) / np.array(ref["perf"])))
+    # test r(A) of both after the same epochs, through the same scalers
+    from margnet.nn import MinMax, Network, architecture
+
+    X, Y, _ = data["train"]
+    s_in, s_out = MinMax.fit(X), MinMax.fit(Y, remove_constant=False)
+    Xt, Yt, seg = data["test"]
+    for key in ("float64", "fast"):
+        net = Network(architecture("cfnn2", 34), s_in.n_kept, 3)
+        net.set_flat(out[key].pop("flat"))
+        out[key]["test_r"] = r_all(Yt, Estimator(net, s_in, s_out).predict(Xt, seg))
+        out[key]["final_perf"] = out[key]["perf"][-1]
+    return out
 
 
 def train_lm(data, args) -> dict:
@@ -166,6 +225,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--device", default="auto", help="LM device: auto, cpu, cuda")
     ap.add_argument("--lm-epochs-timed", type=int, default=2)
+    ap.add_argument("--lm-quality-epochs", type=int, default=5,
+                    help="epochs of full LM on the float64 and the fast path, compared (0 = skip)")
     ap.add_argument("--lm-max-time", type=float, default=900.0, help="time cap of the LM reference run, s")
     ap.add_argument("--lm-r", type=float, default=None, help="skip the LM run and use this test r(A) as reference")
     ap.add_argument("--fast-max-time", type=float, default=300.0, help="time cap of the fast trainer, s")
@@ -187,13 +248,38 @@ def main() -> None:
     if "epoch" not in skip:
         import torch
 
-        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-        res["lm_epoch"] = []
-        for dev in devices:
-            e = lm_epoch_time(data, dev, args.lm_epochs_timed)
-            res["lm_epoch"].append(e)
-            print(f"LM epoch, CFNN2H34 ({e['parameters']} parameters), {e['samples']} samples, {e['device']}: "
-                  f"{e['s_per_epoch']:.2f} s/epoch (J^T J {e['s_jtj']:.2f} s)", flush=True)
+        rate = machine_rate()
+        ep = {"machine": rate}
+        paths = {"float64": ("cpu", {"jtj": "dense"}),  # the reference: full Jacobian, dsyrk, float64
+                 "factored64": ("cpu", {"jtj": "factored", "jtj_dtype": "float64"}),
+                 "fast": ("cpu", {"jtj": "factored", "jtj_dtype": "float32"})}
+        if torch.cuda.is_available():
+            paths["cuda"] = ("cuda", {"jtj": "dense"})
+        print(f"machine: dgemm {rate['dgemm_flops'] / 1e9:.0f} GFLOP/s, sgemm {rate['sgemm_flops'] / 1e9:.0f} GFLOP/s "
+              "(3000^3, best of 3, this run)", flush=True)
+        for key, (dev, cfg) in paths.items():
+            e = lm_epoch_time(data, dev, args.lm_epochs_timed, **cfg)
+            ep[f"{key}_s"] = e["s_per_epoch"]
+            ep[f"{key}_jtj_s"] = e["s_jtj"]
+            ep[f"{key}_jtj_multiply_adds"] = e["jtj_multiply_adds"]
+            peak = rate["sgemm_flops" if key == "fast" else "dgemm_flops"]
+            frac = 2 * e["jtj_multiply_adds"] / e["s_jtj"] / peak
+            ep[f"{key}_fraction_of_gemm"] = frac
+            ep.update(samples=e["samples"], parameters=e["parameters"], epochs_timed=e["epochs_timed"])
+            print(f"LM epoch [{key}] CFNN2H34 ({e['parameters']} parameters), {e['samples']} samples, {e['device']}: "
+                  f"{e['s_per_epoch']:.2f} s/epoch (J^T J {e['s_jtj']:.2f} s, {e['jtj_multiply_adds'] / 1e12:.2f} T "
+                  f"multiply-adds = {frac:.0%} of this run's {'s' if key == 'fast' else 'd'}gemm rate)", flush=True)
+        ep["speedup"] = ep["float64_s"] / ep["fast_s"]
+        print(f"LM epoch: fast path {ep['speedup']:.1f}x faster than the float64 reference", flush=True)
+        if args.lm_quality_epochs > 0:
+            q = lm_quality(data, args.lm_quality_epochs)
+            ep["quality"] = q
+            f64, fa = q["float64"], q["fast"]
+            print(f"LM quality after {q['epochs']} epochs: float64 MSE {f64['final_perf']:.6g} test r(A) "
+                  f"{f64['test_r']:.4f} ({f64['wall_s']:.0f} s); fast MSE {fa['final_perf']:.6g} "
+                  f"test r(A) {fa['test_r']:.4f} ({fa['wall_s']:.0f} s); same accepted steps: "
+                  f"{q['same_accepted_steps']}, max relative MSE difference {q['max_rel_perf_diff']:.1e}", flush=True)
+        res["epoch"] = ep
     lm_r = args.lm_r
     if lm_r is None and "lm" not in skip:
         lm = train_lm(data, args)

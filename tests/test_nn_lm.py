@@ -128,13 +128,16 @@ def test_lm_config_validation():
         LMConfig(max_time_s=0)
 
 
-def test_large_net_path_dsyrk_equals_plain_product(rng):
-    # >= 1024 parameters takes the dsyrk branch on CPU; compare with J^T J from the same Jacobian
+@pytest.mark.parametrize("jtj", ["dense", "factored"])
+def test_large_net_path_dsyrk_equals_plain_product(rng, jtj):
+    # >= 1024 parameters takes the dsyrk branch of the dense path on CPU; compare both paths
+    # with J^T J from the same Jacobian
     net = Network(architecture("cfnn2", 20), 16, 3)
     assert net.n_params >= 1024
     initialize(net, np.tile([-1.0, 1.0], (16, 1)), 1)
     U, T = rng.uniform(-1, 1, (90, 16)), rng.normal(size=(90, 3))
-    lm = LMTrainer(net, np.ones(3), (U, T), None, LMConfig(chunk=32, device="cpu"))
+    lm = LMTrainer(net, np.ones(3), (U, T), None, LMConfig(chunk=32, device="cpu", jtj=jtj))
+    assert (lm.factored is not None) == (jtj == "factored")
     x = torch.as_tensor(net.get_flat())
     _, je, jj, _ = lm.jejj(x)
     y, J = tn.jacobian(net.arch, tn.unflatten(x, net.shapes), net.shapes, torch.as_tensor(U),

@@ -21,6 +21,13 @@ class LMConfig:
     ``subsample = k`` trains on every k-th training sample only (1 = all, as MATLAB): the
     epoch cost is proportional to the samples, and 175 000 samples over-determine 2567
     parameters many times (docs/nn.md has the measured effect on quality).
+
+    ``jtj`` is how ``J^T J`` is accumulated: ``"factored"`` from the Kronecker factors of the
+    Jacobian rows (:mod:`margnet.nn.jtj`, numpy on the CPU; about 4.5x fewer multiply-adds for
+    CFNN2H34), ``"dense"`` from the full Jacobian (``dsyrk`` / ``torch.addmm``; the reference,
+    and the CUDA path), ``"auto"`` = factored on the CPU, dense on CUDA. ``jtj_dtype`` is the
+    dtype of the factored chunk products (``"float32"`` runs BLAS at about twice the float64
+    rate; chunks are accumulated in float64 either way); the dense path is always float64.
     """
 
     epochs: int = 1000
@@ -35,8 +42,14 @@ class LMConfig:
     chunk: int = 0
     device: str = "auto"
     subsample: int = 1
+    jtj: Literal["auto", "factored", "dense"] = "auto"
+    jtj_dtype: Literal["float64", "float32"] = "float64"
 
     def __post_init__(self):
+        if self.jtj not in ("auto", "factored", "dense"):
+            raise ConfigError(f"lm: jtj must be auto, factored or dense, got {self.jtj!r}")
+        if self.jtj_dtype not in ("float64", "float32"):
+            raise ConfigError(f"lm: jtj_dtype must be float64 or float32, got {self.jtj_dtype!r}")
         if self.epochs < 0 or self.max_fail < 1 or self.chunk < 0 or self.subsample < 1:
             raise ConfigError("lm: epochs >= 0, max_fail >= 1, chunk >= 0 and subsample >= 1 are required")
         if not (0 < self.mu_dec < 1 < self.mu_inc) or self.mu <= 0 or self.mu_max <= 0:

@@ -16,10 +16,12 @@ K outputs (``Ne = N K`` values), ``J = de/d(theta)`` (sign aside) and MSE perfor
   are returned.
 
 ``jj`` and ``je`` are accumulated over the training split in chunks of ``chunk``
-samples, so memory is ``O(chunk K P + P^2)`` whatever N. On CPU the chunk products use
-BLAS ``dsyrk`` (half the FLOPs of a general product; networks of >= 1024 parameters),
-else ``torch.addmm``; solves are Cholesky factorisations (``torch.linalg.cholesky_ex``).
-All in float64.
+samples, so memory is ``O(chunk K P + P^2)`` whatever N. On the CPU they come by default
+from the Kronecker factors of the Jacobian rows (:mod:`margnet.nn.jtj`, ``LMConfig.jtj``),
+chunk products in ``LMConfig.jtj_dtype`` accumulated in float64; the dense reference builds
+the full Jacobian and uses BLAS ``dsyrk`` (half the FLOPs of a general product; networks of
+>= 1024 parameters), else ``torch.addmm`` (CUDA). Solves are Cholesky factorisations
+(``torch.linalg.cholesky_ex``) in float64.
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ import numpy as np
 import torch
 from scipy.linalg.blas import dsyrk
 
+from margnet.core.errors import ConfigError
 from margnet.nn import _torchnet as tn
 from margnet.nn.configs import LMConfig
+from margnet.nn.jtj import FactoredJTJ
 from margnet.nn.models import Network
 
 
@@ -72,7 +76,16 @@ class LMTrainer:
         self.val = None if val is None else _Data(*val, self.device)
         self.chunk = self.cfg.chunk or (16384 if self.device.type == "cuda" else 2048)
         K = net.n_out
-        self._J = torch.empty((self.chunk, K, self.n_params), dtype=torch.float64, device=self.device)
+        mode = self.cfg.jtj if self.cfg.jtj != "auto" else ("dense" if self.device.type == "cuda" else "factored")
+        if mode == "factored" and self.device.type != "cpu":
+            raise ConfigError("lm: jtj 'factored' runs on the CPU only (use jtj 'dense' or 'auto' on CUDA)")
+        self.factored = None
+        if mode == "factored":
+            self.factored = FactoredJTJ(net.arch, self.shapes, self.w.cpu().numpy(), np.dtype(self.cfg.jtj_dtype))
+            self._U = self.train.U.numpy()
+            self._T = self.train.T.numpy()
+        else:
+            self._J = torch.empty((self.chunk, K, self.n_params), dtype=torch.float64, device=self.device)
 
     # -- building blocks (public so tests can check them against closed forms) --------------
 
@@ -88,6 +101,8 @@ class LMTrainer:
 
     def jejj(self, x: torch.Tensor):
         """``(perf, je, jj, gradient)`` at ``x`` over the training split (normalised by Ne)."""
+        if self.factored is not None:
+            return self._jejj_factored(x)
         P = tn.unflatten(x, self.shapes)
         n_p, d = self.n_params, self.train
         # dsyrk pays off for large P; below ~1000 parameters OpenBLAS's threading overhead
@@ -118,6 +133,17 @@ class LMTrainer:
         JJ = JJ / ne
         JE = JE / ne
         return float(sse) / ne, JE, JJ, 2.0 * float(torch.linalg.vector_norm(JE))
+
+    def _jejj_factored(self, x: torch.Tensor):
+        f, d = self.factored, self.train
+        P = {k: v.numpy() for k, v in tn.unflatten(x.cpu(), self.shapes).items()}
+        acc = f.start(P)
+        for s in range(0, d.n, self.chunk):
+            f.chunk(P, self._U[s:s + self.chunk], self._T[s:s + self.chunk], acc)
+        sse, je, jj = f.finish(acc)
+        ne = d.n * self.net.n_out
+        JE = torch.from_numpy(je / ne)
+        return sse / ne, JE, torch.from_numpy(jj / ne), 2.0 * float(torch.linalg.vector_norm(JE))
 
     def step(self, jj: torch.Tensor, je: torch.Tensor, mu: float):
         """Solve ``(jj + mu I) dx = je``; returns ``(dx, ok)``, ``ok`` False if not positive definite.
