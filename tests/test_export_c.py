@@ -350,6 +350,29 @@ def test_cortex_m4_build_single_precision_only(tmp_path):
     assert not {"malloc", "free", "calloc"} & set(rep["undefined"])
 
 
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,
+                    reason="arm-none-eabi-gcc not installed (Debian: apt-get install gcc-arm-none-eabi)")
+def test_cortex_m4_forward_instructions_and_cycles(tmp_path):
+    arm = shutil.which("arm-none-eabi-gcc")
+    rows = []
+    for arch, hidden in (("cfnn1", 8), ("cfnn1", 18), ("ftdnn", 10), ("cfnn2", 15), ("cfnn2", 34)):
+        est = task_model(arch, hidden, const_col=3 if arch == "cfnn1" else None)
+        m, _ = write_c(est, tmp_path / f"{arch}{hidden}", chain=False)
+        c = xb.m4_forward_cost(tmp_path / f"{arch}{hidden}", arm)
+        assert 0 < c["static_instructions"] < c["instructions"] < c["cycles"] and c["calls"] == 0
+        # a multiply-add costs at least its vmul + vadd and a weight load: more than 1 cycle per FLOP
+        assert m.flops_executed < c["cycles"] < 8 * m.flops_executed
+        rows.append((m.flops_executed, c["instructions"], c["cycles"]))
+    rows.sort()
+    assert [r[1] for r in rows] == sorted(r[1] for r in rows)  # grows with the network
+    assert [r[2] for r in rows] == sorted(r[2] for r in rows)
+    assert rows[-1][2] > 5 * rows[0][2]  # CFNN2H34 against CFNN1H8
+    # the plain loops call libm's expf once per neuron (and memcpy for the bias): callees not counted
+    est = task_model("cfnn2", 15)
+    xb.write_files(xc.model_code(est, vectorised=False).files, tmp_path / "plain")
+    assert xb.m4_forward_cost(tmp_path / "plain", arm)["calls"] >= 2 * 15
+
+
 # --- end to end: dataset file -> trained model -> export CLI -----------------------------------
 
 

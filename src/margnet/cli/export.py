@@ -74,12 +74,14 @@ def export(model, c_dir, onnx_path, onnx_dtype, chain, dataset_path, config_path
     summary: dict = {"model": str(model), "arch": est.arch.label, "spec": est.spec, "code_version": code_version(),
                      "parameters": cm.parameters, "weight_bytes": cm.weight_bytes, "const_bytes": cm.const_bytes,
                      "flops": cm.flops, "flops_paper_convention": cm.flops_paper, "flops_nn_lean": cm.flops_lean,
-                     "stack_bytes": cm.stack_bytes, "paper": dict(xc.PAPER), "files": []}
+                     "flops_executed": cm.flops_executed, "stack_bytes": cm.stack_bytes, "paper": dict(xc.PAPER),
+                     "files": []}
     _say("parameters", cm.parameters)
     _say("weight_bytes", cm.weight_bytes)
     _say("flops", cm.flops)
     _say("flops_paper_convention", cm.flops_paper)
     _say("flops_nn_lean", cm.flops_lean)
+    _say("flops_executed", cm.flops_executed)
     _say("const_bytes", cm.const_bytes)
     _say("stack_bytes", cm.stack_bytes)
     p = xc.PAPER
@@ -262,6 +264,7 @@ def _export_hybrid(est, model, c_dir, onnx_path, chain, dataset_path, config_pat
 def _object_sizes(c_dir, cc, summary: dict, labels: dict, step) -> None:
     """Host and (where the toolchain exists) Cortex-M4 object sizes of the exported groups, printed and recorded."""
     from margnet.export import cbuild as xb
+    from margnet.export import csource as xs
 
     host = xb.object_report(c_dir, cc)
     summary["host_objects"] = host
@@ -284,4 +287,13 @@ def _object_sizes(c_dir, cc, summary: dict, labels: dict, step) -> None:
                 _say(f"m4_{label}_text_bytes", m4[g]["text"])
                 _say(f"m4_{label}_rodata_bytes", m4[g]["rodata"])
         _say("m4_double_helpers", len(m4["double_helpers"]))
+        if "model" in m4:
+            try:
+                cost = xb.m4_forward_cost(c_dir, arm)
+            except xs.ExportError as e:
+                console.print(f"[yellow]Cortex-M4 instruction count skipped: {e}")
+            else:
+                m4["forward"] = cost
+                _say("m4_forward_instructions", cost["instructions"])
+                _say("m4_forward_cycles_est", cost["cycles"])
     step("Cortex-M4 objects")

@@ -192,3 +192,156 @@ def object_report(c_dir: str | Path, cc: str | None = None, flags=PEDANTIC,
     out["double_helpers"] = sorted(s for s in undefined if re.match(r"__aeabi_(d|f2d|l2d|i2d|ui2d)", s)
                                    or re.match(r"__(add|sub|mul|div|extendsf)df", s))
     return out
+
+
+# --- Cortex-M4: instructions and cycles of one forward pass, from the disassembly ------------------
+
+#: Cycles per instruction class on the Cortex-M4 (ARM Cortex-M4 Technical Reference Manual r0p1,
+#: §3.3.1 "Cortex-M4 instructions" and §7.2.3 "FPU instruction set" tables), zero-wait-state memory:
+#: integer ALU / MOV / CMP / shifts 1, LDR 2, STR 2, LDM / STM / PUSH / POP 1 + N (+ P with pc), branch 1
+#: not taken, 1 + P taken (pipeline refill P = 1..3, taken as 2), MUL 1, MLA 2, SDIV / UDIV 2..12 (12);
+#: FPU VADD / VSUB / VMUL / VNEG / VABS / VCVT / VCMP / VMOV 1, VMLA / VMLS / VFMA / VFMS (and negated) 3,
+#: VLDR 2, VSTR 2, VLDM / VSTM / VPUSH / VPOP 1 + N, VDIV / VSQRT 14. Not modelled: pipelining of
+#: neighbouring loads (LDR, VLDR can take 1), FPU result stalls, flash wait states.
+M4_REFILL = 2
+_M4_FIXED = {"vdiv": 14, "vsqrt": 14, "vldr": 2, "vstr": 2, "ldr": 2, "ldrb": 2, "ldrh": 2, "ldrsb": 2, "ldrsh": 2,
+             "str": 2, "strb": 2, "strh": 2, "ldrd": 3, "strd": 3, "mla": 2, "mls": 2, "sdiv": 12, "udiv": 12,
+             "bl": 1 + M4_REFILL, "blx": 1 + M4_REFILL, "bx": 1 + M4_REFILL, "b": 1 + M4_REFILL}
+_M4_FMA = {"vmla", "vmls", "vnmla", "vnmls", "vfma", "vfms", "vfnma", "vfnms"}
+_COND = r"(eq|ne|cs|cc|hs|lo|mi|pl|vs|vc|hi|ls|ge|lt|gt|le)"
+
+
+def _m4_cycles(mn: str, ops: str) -> int:
+    """Cycles of one (not taken, for a conditional branch) instruction; see :data:`_M4_FIXED`."""
+    base = mn.split(".")[0]
+    regs = 0
+    if "{" in ops:
+        for r in ops[ops.index("{") + 1:ops.index("}")].split(","):
+            a, _, b = r.strip().partition("-")
+            regs += int(b[1:]) - int(a[1:]) + 1 if b else 1
+    if base in _M4_FMA:
+        return 3
+    if re.fullmatch(r"(ldm|stm|vldm|vstm|push|pop|vpush|vpop)\w*", base):
+        return 1 + regs + (M4_REFILL if "pc" in ops else 0)
+    if re.fullmatch(r"b" + _COND, base) or re.fullmatch(r"cbn?z", base):
+        return 1
+    return _M4_FIXED.get(base, 1)
+
+
+def _c_loops(c_text: str, function: str = "margnet_forward") -> list[dict]:
+    """The ``for`` loops of ``function`` as emitted, as a tree (``trips``, ``children``; ``muls``: products per
+    iteration of the statements directly inside, ``logsig``: one of them calls ``margnet_logsig``). A loop
+    of one trip is no loop: its content belongs to the enclosing one."""
+    body = c_text[c_text.index(f"void {function}("):]
+    root: dict = {"trips": 1, "children": [], "muls": 0, "logsig": False}
+    stack: list[dict | None] = []
+    for line in body.splitlines():
+        s = line.strip()
+        m = re.match(r"for \(int (\w+) = (\d+); \1 < (\d+); (?:\+\+\1|\1 \+= (\d+))\) \{$", s)
+        inner = next((x for x in reversed(stack) if x is not None), root)
+        if m:
+            trips = -(-(int(m.group(3)) - int(m.group(2))) // int(m.group(4) or 1))
+            loop = {"trips": trips, "children": [], "muls": 0, "logsig": False} if trips > 1 else None
+            if loop is not None:
+                inner["children"].append(loop)
+            stack.append(loop)
+        elif s.endswith("{"):
+            stack.append(None)
+        elif s == "}":
+            stack.pop()
+            if not stack:
+                break
+        elif s.endswith(";"):
+            flat = s
+            while "[" in flat:  # subscripts hold integer products
+                flat = re.sub(r"\[[^\[\]]*\]", "", flat)
+            inner["muls"] += flat.count(" * ")
+            inner["logsig"] |= "margnet_logsig(" in s
+    return root["children"]
+
+
+def _match_loops(cs: list[dict], asm: list[dict]) -> bool:
+    """Pair the C loops ``cs`` with the disassembly's ``asm`` (same order and nesting), setting each asm
+    loop's ``trips``; a C loop with no counterpart must have been unrolled completely (its children,
+    ``trips`` times, take its place). An innermost pair must agree: one ``vmul`` per product of the
+    statement (no fused multiply-add at -std=c99), a ``vdiv`` for the logsig."""
+    if not cs:
+        return not asm
+    c, rest = cs[0], cs[1:]
+    if asm:
+        a = asm[0]
+        leaf_ok = bool(c["children"]) == bool(a["children"]) and (
+            c["children"] or (a["vdiv"] >= 1 if c["logsig"] else a["vmul"] == c["muls"]))
+        if leaf_ok and _match_loops(c["children"], a["children"]):
+            a["trips"] = c["trips"]
+            if _match_loops(rest, asm[1:]):
+                return True
+    return _match_loops(c["children"] * c["trips"] + rest, asm) if c["children"] else _match_loops(rest, asm)
+
+
+def m4_forward_cost(c_dir: str | Path, cc: str, flags=PEDANTIC + CORTEX_M4) -> dict:
+    """Instructions and estimated cycles of one ``margnet_forward`` call on a Cortex-M4.
+
+    ``margnet_model.c`` is compiled with ``cc`` (arm-none-eabi-gcc) and disassembled
+    (arm-none-eabi-objdump); loops are the back edges of the disassembly, nested by address, and are
+    matched one to one, in order, with the emitted C loops (same nesting; a leaf loop must hold as many
+    ``vmul`` as its statement has products, or a ``vdiv`` for the logsig), which give the trip counts
+    (every loop of the generated network has a constant trip count). A C loop with one trip, or an
+    innermost one the compiler unrolled completely, has no loop in the disassembly. Each instruction
+    then counts once per execution; cycles from :data:`_M4_FIXED` (taken back-edge branches + refill).
+
+    Returns ``instructions`` (executed), ``cycles`` (estimate), ``static_instructions`` (in the function),
+    ``calls`` (executed calls, whose callee is not counted: 0 for the exported network; the plain
+    ``vectorised=False`` form calls libm's ``expf`` once per neuron).
+    Raises :class:`ExportError` when the disassembly does not match the C loops.
+    """
+    c_dir = Path(c_dir)
+    dump_tool = _tool(cc, "objdump")
+    if dump_tool is None:
+        raise ExportError(f"objdump for {cc} not found")
+    loops_c = _c_loops((c_dir / MODEL_C).read_text())
+    with tempfile.TemporaryDirectory(prefix="margnet-m4-") as tmp:
+        obj = compile_c([c_dir / MODEL_C], Path(tmp) / "m.o", c_dir, cc, flags, objects_only=True)
+        p = subprocess.run([dump_tool, "-d", "--no-show-raw-insn", str(obj)], capture_output=True, text=True,
+                           timeout=60)
+    if p.returncode != 0:
+        raise ExportError(f"{dump_tool} failed: {p.stderr.strip()[:120]}")
+    text = p.stdout[p.stdout.index("<margnet_forward>:"):]
+    ins = []
+    for line in text.splitlines()[1:]:
+        m = re.match(r"\s+([0-9a-f]+):\t(\S+)\s*(.*)", line)
+        if m is None:
+            if ins and line.strip().endswith(">:"):
+                break  # next function
+            continue
+        ins.append((int(m.group(1), 16), m.group(2), m.group(3).split("@")[0].strip()))
+    spans: dict[int, int] = {}
+    for a, mn, ops in ins:
+        if re.fullmatch(rf"b({_COND})?(\.[nw])?", mn):
+            target = int(ops.split()[0], 16)
+            if target <= a:
+                spans[target] = max(spans.get(target, a), a)
+    loops_a: list[dict] = []
+    tree: list[dict] = []
+    for start, end in sorted(spans.items()):
+        outer = [x for x in loops_a if x["start"] <= start and end <= x["end"]]
+        body = [mn for a, mn, _ in ins if start <= a <= end]
+        loop = {"start": start, "end": end, "children": [], "trips": 0,
+                "vmul": sum(mn.startswith("vmul") for mn in body), "vdiv": sum(mn.startswith("vdiv") for mn in body)}
+        (outer[-1]["children"] if outer else tree).append(loop)
+        loops_a.append(loop)
+    if not _match_loops(loops_c, tree):
+        raise ExportError("M4 cycle estimate: the disassembly's loops do not match the C loops")
+    n_ins = cycles = calls = 0
+    for a, mn, ops in ins:
+        inside = [x for x in loops_a if x["start"] <= a <= x["end"]]
+        times = 1
+        for x in inside:
+            times *= x["trips"]
+        n_ins += times
+        cycles += times * _m4_cycles(mn, ops)
+        calls += times if mn.split(".")[0] in ("bl", "blx") else 0
+        back = [x for x in inside if x["end"] == a and re.fullmatch(rf"b({_COND})?(\.[nw])?", mn)]
+        if back:  # the back edge: taken on all but the last trip (1 + P), once not taken (1)
+            cycles += (times - times // back[0]["trips"]) * M4_REFILL
+    return {"instructions": int(n_ins), "cycles": int(cycles), "static_instructions": len(ins), "calls": int(calls)}
