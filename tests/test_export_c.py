@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import platform
 import shutil
 import subprocess
 
@@ -235,6 +236,25 @@ def test_c_network_matches_python(tmp_path, arch, hidden, const_col, rng):
     est.net.params["b1"][0] += 1e-2
     assert np.max(np.abs(f(m.test_in) - xc._reference_forward(est, m.test_in.astype(float)))) > 1e-5
     est.net.params["b1"][:] = bad
+
+
+@needs_gcc
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="vector widths checked for x86-64 SSE")
+@pytest.mark.parametrize("arch,hidden", [("cfnn2", 34), ("ftdnn", 10), ("cfnn1", 18)])
+def test_gcc_O2_vectorises_every_loop_over_neurons(tmp_path, arch, hidden):
+    est = task_model(arch, hidden, const_col=4)
+    m, _ = write_c(est, tmp_path, chain=False)
+    src = m.files[xc.MODEL_C]
+    neuron_loops = sum(src.count(f"for (int i = 0; i < {w}; ++i)") for w in set(m.widths))
+    p = subprocess.run(["gcc", *STRICT, *xb.PEDANTIC, "-fopt-info-vec-optimized", "-c", str(tmp_path / xc.MODEL_C),
+                        f"-I{tmp_path}", "-o", str(tmp_path / "m.o")], capture_output=True, text=True, check=True)
+    vectorised = {int(line.split(":")[1]) for line in p.stderr.splitlines() if "loop vectorized" in line}
+    lines = src.splitlines()
+    for w in set(m.widths):
+        for k, line in enumerate(lines, start=1):
+            if line.strip() == f"for (int i = 0; i < {w}; ++i) {{":
+                assert k in vectorised, f"line {k}: {line.strip()} not vectorised"
+    assert neuron_loops >= 2 * len(m.widths)
 
 
 @needs_gcc
