@@ -92,3 +92,47 @@ def test_jtj_settings_are_checked(rng):
     net = _net("cfnn1", 2, 2)
     lm = LMTrainer(net, np.ones(3), (rng.normal(size=(8, 2)), rng.normal(size=(8, 3))), None, LMConfig(device="cpu"))
     assert lm.factored is not None  # auto = factored on the CPU
+
+
+@pytest.mark.parametrize(("arch", "h", "n_in"), [("cfnn1", 5, 3), ("cfnn2", 4, 5), ("ftdnn", 3, 8)])
+def test_stacked_gradient_equals_autograd(rng, arch, h, n_in):
+    net = _net(arch, h, n_in)
+    U, T = torch.as_tensor(rng.uniform(-1, 1, (40, n_in))), torch.as_tensor(rng.normal(size=(40, 3)))
+    w = torch.tensor([0.5, 2.0, 1.3], dtype=torch.float64)
+    x = torch.as_tensor(net.get_flat()).clone().requires_grad_(True)
+    e = (T - tn.forward(net.arch, tn.unflatten(x, net.shapes), U)) * w
+    (e * e).mean().backward()
+    sn = tn.StackedNet(net.arch, net.shapes, n_in)
+    theta = x.detach()[sn.perm].clone()
+    g = torch.zeros_like(theta)
+    buf = torch.empty((40, sn.width), dtype=torch.float64)
+    sn.loss_grad(theta, g, U, T, w, buf, torch.empty_like(buf))
+    np.testing.assert_allclose(g[sn.inv].numpy(), x.grad.numpy(), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(("arch", "h", "n_in"), [("cfnn2", 4, 5), ("ftdnn", 3, 8)])
+def test_compiled_adam_epoch_equals_torch_adam(rng, arch, h, n_in):
+    # the CPU epoch kernel against torch.optim.Adam + autograd, same samples in the same order
+    from margnet.nn.fast import _Adam
+
+    net = _net(arch, h, n_in)
+    U, T = rng.uniform(-1, 1, (100, n_in)), rng.normal(size=(100, 3))
+    Ut, Tt = torch.as_tensor(U), torch.as_tensor(T)
+    w = torch.tensor([0.5, 2.0, 1.3], dtype=torch.float64)
+    perm = torch.randperm(100, generator=torch.Generator().manual_seed(1))
+    x = torch.as_tensor(net.get_flat()).clone().requires_grad_(True)
+    opt = torch.optim.Adam([x], lr=0.01)
+    for lr in (0.01, 0.005):  # two epochs, the second with another learning rate
+        for g in opt.param_groups:
+            g["lr"] = lr
+        for i in range(0, 100, 32):  # 100 = 3 batches + a tail of 4
+            idx = perm[i:i + 32]
+            e = (Tt[idx] - tn.forward(net.arch, tn.unflatten(x, net.shapes), Ut[idx])) * w
+            opt.zero_grad()
+            (e * e).mean().backward()
+            opt.step()
+    adam = _Adam(net, torch.as_tensor(net.get_flat()), 32, 0.01, (Ut, Tt, w))
+    adam.epoch(perm, 32, 0.01)
+    adam.epoch(perm, 32, 0.005)
+    assert adam.t == 8
+    np.testing.assert_allclose(adam.flat().numpy(), x.detach().numpy(), rtol=1e-10, atol=1e-12)

@@ -144,3 +144,88 @@ class TrainResult:
     best_epoch: int
     wall_s: float
     history: list[dict] = field(default_factory=list)
+
+
+class StackedNet:
+    """The network as one GEMM per layer over a source buffer, with a hand-written backward pass.
+
+    The activations live side by side in ``S = [u | a_1 | a_2 | ...]``; every layer's sources
+    are one contiguous slice of ``S`` (a prefix for the cascade nets, the previous layer for
+    the FTDNN), so layer ``m`` is ``z = S[:, lo:hi] @ W_m + b_m`` with ``W_m`` its input and
+    layer weights stacked. The parameters are kept in that stacked order (``perm`` maps the
+    flat :func:`tensor_shapes` order to it); element-wise optimisers such as Adam do the same
+    arithmetic in either order. A training step is then ~15 tensor operations instead of
+    autograd's graph over the per-weight products (about 3x faster per mini-batch, docs/nn.md).
+
+    Parameters
+    ----------
+    arch : the architecture; shapes : its :func:`tensor_shapes`; n_in : network inputs
+    """
+
+    def __init__(self, arch: Architecture, shapes: dict[str, tuple[int, ...]], n_in: int):
+        sizes = [*arch.hidden, shapes[f"b{len(arch.hidden) + 1}"][0]]
+        offs = np.cumsum([n_in, *sizes])  # column where layer m's outputs start in S: offs[m - 1]
+        base, i = {}, 0
+        for k, s in shapes.items():
+            base[k] = i
+            i += int(np.prod(s))
+        self.n_in, self.width = int(n_in), int(offs[-2])
+        self.layers = []  # (lo, hi, dst_lo, dst_hi, W offset, b offset, n_src, size)
+        perm, pos = [], 0
+        for m, size in enumerate(sizes, start=1):
+            has_in, prev = layer_sources(arch, m)
+            names = ([f"IW{m}"] if has_in else []) + [f"LW{m}_{l}" for l in prev]
+            lo = 0 if has_in else int(offs[prev[0] - 1])
+            hi = int(offs[prev[-1]]) if prev else n_in
+            n_src = hi - lo
+            # W_m[j, i] = block[i, j]: source-major, neuron-minor
+            for name in names:
+                w = shapes[name][1]
+                perm.append((base[name] + np.arange(size)[None, :] * w + np.arange(w)[:, None]).ravel())
+            perm.append(base[f"b{m}"] + np.arange(size))
+            dst = (int(offs[m - 1]), int(offs[m])) if m < len(sizes) else (0, 0)
+            self.layers.append((lo, hi, *dst, pos, pos + n_src * size, n_src, size))
+            pos += n_src * size + size
+        self.perm = np.concatenate(perm)
+        if sorted(self.perm.tolist()) != list(range(pos)):  # pragma: no cover - layout invariant
+            raise ValueError("stacked layout is not a permutation of the flat parameters")
+        self.inv = np.argsort(self.perm)
+
+    def views(self, theta: torch.Tensor):
+        """``[(W_m, b_m)]`` views into a stacked parameter (or gradient) vector."""
+        return [(theta[w0:w0 + n * s].view(n, s), theta[b0:b0 + s]) for _, _, _, _, w0, b0, n, s in self.layers]
+
+    def loss_grad(self, theta: torch.Tensor, grad: torch.Tensor, U: torch.Tensor, T: torch.Tensor,
+                  w: torch.Tensor, S: torch.Tensor, dS: torch.Tensor) -> None:
+        """Gradient of ``mean(((T - y) w)^2)`` over the batch into ``grad`` (stacked order).
+
+        ``S``, ``dS`` are work buffers of at least (B, width) rows/columns.
+        """
+        B = U.shape[0]
+        S, dS = S[:B], dS[:B]
+        S[:, : self.n_in] = U
+        key = (theta.data_ptr(), grad.data_ptr())
+        if getattr(self, "_key", None) != key:  # views are cached: a step reuses the same vectors
+            self._key, self._views = key, (self.views(theta), self.views(grad))
+        P, G = self._views
+        y = None
+        for (lo, hi, d0, d1, *_), (W, b) in zip(self.layers, P, strict=True):
+            z = torch.addmm(b, S[:, lo:hi], W)
+            if d1:
+                torch.sigmoid(z, out=S[:, d0:d1])
+            else:
+                y = z
+        dz = (y - T) * (w * w * (2.0 / (B * T.shape[1])))
+        dS.zero_()
+        for m in range(len(self.layers) - 1, -1, -1):
+            lo, hi, d0, d1, *_ = self.layers[m]
+            W, _ = P[m]
+            gW, gb = G[m]
+            if d1:
+                a = S[:, d0:d1]
+                dz = dS[:, d0:d1] * a * (1.0 - a)
+            torch.mm(S[:, lo:hi].T, dz, out=gW)
+            torch.sum(dz, 0, out=gb)
+            c0 = max(lo, self.n_in)  # no gradient needed for the inputs
+            if c0 < hi:
+                dS[:, c0:hi].addmm_(dz, W[c0 - lo:].T)

@@ -30,6 +30,7 @@ import torch
 
 from margnet.core.errors import ConfigError
 from margnet.nn import _torchnet as tn
+from margnet.nn import adam_cpu
 from margnet.nn.configs import FastConfig, LMConfig
 from margnet.nn.models import Network
 
@@ -55,6 +56,62 @@ def train_fast(net: Network, out_gain, train, val=None, cfg: FastConfig | None =
         return _train(net, out_gain, train, val, cfg, seed, callback)
     finally:
         torch.set_num_threads(threads)
+
+
+class _Adam:
+    """``torch.optim.Adam`` (betas 0.9 / 0.999, eps 1e-8, no weight decay), same update
+    arithmetic, on the stacked parameters of :class:`~margnet.nn._torchnet.StackedNet` with a
+    hand-written gradient: on the CPU a whole epoch is one compiled loop
+    (:func:`margnet.nn.adam_cpu.adam_epoch`), on CUDA ~25 tensor operations per mini-batch."""
+
+    def __init__(self, net: Network, x: torch.Tensor, batch: int, lr: float, data):
+        self.sn = tn.StackedNet(net.arch, net.shapes, net.n_in)
+        self.cpu = x.device.type == "cpu"
+        self.perm = torch.as_tensor(self.sn.perm, device=x.device)
+        self.inv = torch.as_tensor(self.sn.inv, device=x.device)
+        self.theta = x[self.perm].clone()
+        self.grad = torch.zeros_like(self.theta)
+        self.m = torch.zeros_like(self.theta)
+        self.v = torch.zeros_like(self.theta)
+        self.U, self.T, w = data
+        self.w = w
+        if self.cpu:
+            self.np = tuple(t.numpy() for t in (self.theta, self.grad, self.m, self.v, self.U, self.T))
+            self.w2 = (w * w).numpy()
+            self.table = adam_cpu.layer_table(self.sn)
+        else:
+            self.S = torch.empty((batch, self.sn.width), dtype=x.dtype, device=x.device)
+            self.dS = torch.empty_like(self.S)
+        self.t = 0
+
+    def epoch(self, perm: torch.Tensor, batch: int, lr: float) -> None:
+        """One pass over the training split in the order ``perm``."""
+        if self.cpu:
+            th, g, m, v, U, T = self.np
+            self.t = adam_cpu.adam_epoch(th, g, m, v, self.t, U, T, self.w2, perm.numpy(), batch, lr,
+                                         self.table, self.sn.n_in, self.sn.width)
+            return
+        perm = perm.to(self.theta.device)
+        for i in range(0, perm.shape[0], batch):
+            idx = perm[i:i + batch]
+            self.step(self.U[idx], self.T[idx], self.w, lr)
+
+    def step(self, U: torch.Tensor, T: torch.Tensor, w: torch.Tensor, lr: float, b1: float = 0.9,
+             b2: float = 0.999, eps: float = 1e-8) -> None:
+        """One mini-batch step with torch operations (the CUDA path; also a reference in tests)."""
+        if not hasattr(self, "S"):
+            self.S = torch.empty((U.shape[0], self.sn.width), dtype=U.dtype, device=U.device)
+            self.dS = torch.empty_like(self.S)
+        self.sn.loss_grad(self.theta, self.grad, U, T, w, self.S, self.dS)
+        self.t += 1
+        self.m.lerp_(self.grad, 1 - b1)
+        self.v.mul_(b2).addcmul_(self.grad, self.grad, value=1 - b2)
+        denom = (self.v.sqrt() / (1 - b2 ** self.t) ** 0.5).add_(eps)
+        self.theta.addcdiv_(self.m, denom, value=-lr / (1 - b1 ** self.t))
+
+    def flat(self) -> torch.Tensor:
+        """The current parameters in the flat :func:`tensor_shapes` order."""
+        return self.theta[self.inv]
 
 
 def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
@@ -90,7 +147,7 @@ def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
     stopped = "maximum epoch reached"
     epoch = 0
     if cfg.method == "adam":
-        opt = torch.optim.Adam([x], lr=cfg.lr)
+        adam = _Adam(net, x.detach(), min(cfg.batch, U.shape[0]), cfg.lr, (U, T, w))
     elif cfg.method == "lbfgs":
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=20, history_size=20, line_search_fn="strong_wolfe")
     else:
@@ -101,17 +158,9 @@ def _train(net, out_gain, train, val, cfg, seed, callback) -> tn.TrainResult:
         lr = (cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1 + math.cos(math.pi * (epoch - 1) / cfg.epochs)))
         lr *= scale
         if cfg.method == "adam":
-            for g in opt.param_groups:
-                g["lr"] = lr
-            perm = torch.randperm(N, generator=gen).to(device)
-            for i in range(0, N, cfg.batch):
-                idx = perm[i:i + cfg.batch]
-                P = tn.unflatten(x, shapes)
-                e = (T[idx] - tn.forward(arch, P, U[idx])) * w
-                loss = (e * e).mean()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
+            adam.epoch(torch.randperm(N, generator=gen), cfg.batch, lr)
+            with torch.no_grad():
+                x.copy_(adam.flat())
         else:
             def closure():
                 opt.zero_grad(set_to_none=True)
