@@ -258,6 +258,34 @@ def test_gcc_O2_vectorises_every_loop_over_neurons(tmp_path, arch, hidden):
 
 
 @needs_gcc
+def test_logsig_matches_float64_within_float32_rounding(tmp_path):
+    """margnet_logsig against 1 / (1 + exp(-z)) in double over z in [-86, 100] (4e7 points), and its limits."""
+    (tmp_path / "ls.c").write_text("#include <math.h>\n#include <stdint.h>\n#include <stdio.h>\n#include <string.h>\n"
+                                   + xs.template("model_logsig.c") + r"""
+int main(void)
+{
+    double worst = 0.0, worst_libm = 0.0;
+    for (long k = -17200000; k <= 20000000; ++k) {
+        float z = (float)k * 5e-6f;
+        double ref = 1.0 / (1.0 + exp(-(double)z));
+        double e = fabs((double)margnet_logsig(z) - ref) / ref;
+        double el = fabs((double)(1.0f / (1.0f + expf(-z))) - ref) / ref;
+        worst = e > worst ? e : worst;
+        worst_libm = el > worst_libm ? el : worst_libm;
+    }
+    printf("%.9g %.9g %.9g %.9g %.9g %d\n", worst, worst_libm, (double)margnet_logsig(1e30f),
+           (double)margnet_logsig(-1e30f), (double)margnet_logsig(0.0f), isnan(margnet_logsig(NAN)) != 0);
+    return 0;
+}
+""")
+    xb.compile_c([tmp_path / "ls.c"], tmp_path / "ls", flags=("-Wno-double-promotion",))
+    out = subprocess.run([str(tmp_path / "ls")], capture_output=True, text=True, check=True).stdout.split()
+    worst, worst_libm, hi, lo, half, nan = (float(v) for v in out)
+    assert worst < 2e-7 and worst <= 1.5 * worst_libm  # ~1 ulp, as float32 expf + add + divide
+    assert (hi, half, nan) == (1.0, 0.5, 1.0) and 0.0 < lo < 2e-38
+
+
+@needs_gcc
 def test_model_code_has_no_globals_no_malloc_no_library_call(tmp_path):
     est = task_model("cfnn2", 12, const_col=0)
     write_c(est, tmp_path, chain=False)
