@@ -18,7 +18,11 @@ HERE = Path(__file__).resolve().parent
 BENCHES = {
     "sim": (["bench_sim.py", "--scale", "paper", "--workers", "2"], ["bench_sim.py", "--scale", "quick"]),
     "filters": (["bench_filters.py"], ["bench_filters.py", "--n", "50000", "--ahrs-samples", "1000"]),
-    "nn": (["bench_nn.py"], ["bench_nn.py", "--lm-epochs-timed", "1", "--lm-max-time", "30", "--fast-max-time", "30"]),
+    "nn": (["bench_nn.py"], ["bench_nn.py", "--scenarios", "40", "--lm-epochs-timed", "1", "--lm-quality-epochs", "2",
+                             "--lm-max-time", "30", "--fast-max-time", "30"]),
+    "c": (["bench_c.py"], ["bench_c.py", "--quick"]),
+    "chain": (["bench_chain.py", "--repeat", "3", "--cli"],
+              ["bench_chain.py", "--minutes", "1", "--sim-s", "200", "--repeat", "1"]),
 }
 
 
