@@ -45,7 +45,8 @@ import numpy as np
 from margnet.core.errors import DataError
 from margnet.core.frames import GRAVITY_MPS2
 from margnet.core.records import MargRecord
-from margnet.io.h5 import h5_open
+from margnet.io import chunked as ck
+from margnet.io.h5 import h5_open, read_float64
 from margnet.io.limits import PlausibilityLimits, enforce_limits, out_of_range, resolve_limits, without_spikes
 
 # --- units ------------------------------------------------------------------------------
@@ -200,18 +201,17 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
     if t.ndim != 1 or t.size < min_samples:
         raise DataError(f"{nm['time']}: only {t.size} samples (need at least {min_samples})", path)
     check_columns_finite(nm["time"], t, path)
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        i = int(bad[0])
+    # block by block (margnet.io.chunked): no full-size step / mask arrays beside the record
+    i, n_bad = ck.first_not_increasing(t)
+    if n_bad:
         raise DataError(f"{nm['time']}: time is not strictly increasing at sample {i + 1} "
-                        f"({t[i]:.6g} -> {t[i + 1]:.6g} s, {bad.size} such steps)", path)
-    med = float(np.median(dt))
-    gaps = np.flatnonzero(dt > max_gap_factor * med)
-    if gaps.size:
-        i = int(gaps[0])
-        raise DataError(f"{nm['time']}: gap of {dt[i]:.4g} s at t = {t[i] - t[0]:.4g} s "
-                        f"({dt[i] / med:.0f}x the median step {med:.3g} s; {gaps.size} gaps)", path)
+                        f"({t[i]:.6g} -> {t[i + 1]:.6g} s, {n_bad} such steps)", path)
+    med = ck.median_step(t)
+    i, n_gaps = ck.first_above(t, max_gap_factor * med)
+    if n_gaps:
+        dti = t[i + 1] - t[i]
+        raise DataError(f"{nm['time']}: gap of {dti:.4g} s at t = {t[i] - t[0]:.4g} s "
+                        f"({dti / med:.0f}x the median step {med:.3g} s; {n_gaps} gaps)", path)
     rate = 1.0 / med
     if check_units and not (5.0 <= rate <= 50000.0):
         hint = _time_hint(rate)
@@ -235,6 +235,8 @@ def check_marg(rec: MargRecord, path=None, names: dict[str, str] | None = None, 
 
 def check_columns_finite(name: str, a: np.ndarray, path) -> None:
     """DataError naming the column (``name`` = ``"a,b,c"`` for a vector) of the first NaN/inf in ``a``."""
+    if ck.all_finite(a):
+        return
     bad = ~np.isfinite(a)
     if bad.any():
         idx = np.argwhere(bad)[0]
@@ -253,7 +255,9 @@ def _time_hint(rate: float) -> str:
 
 
 def _check_units(rec: MargRecord, path, nm: dict[str, str], mag_magnitude: bool = True) -> None:
-    acc_med = float(np.median(np.linalg.norm(rec.acc_mps2, axis=1)))
+    # the norms block by block into one (N,) array; overwrite_input: the median / quantile of that array
+    # (same algorithm, no second copy)
+    acc_med = float(np.median(ck.row_norms(rec.acc_mps2), overwrite_input=True))
     if not ACC_MEDIAN_RANGE[0] <= acc_med <= ACC_MEDIAN_RANGE[1]:
         hint = ""
         if ACC_MEDIAN_RANGE[0] <= acc_med * GRAVITY_MPS2 <= ACC_MEDIAN_RANGE[1]:
@@ -265,13 +269,12 @@ def _check_units(rec: MargRecord, path, nm: dict[str, str], mag_magnitude: bool 
             hint = "; the values look like mg or raw counts"
         raise DataError(f"{nm['acc']}: median |acc| = {acc_med:.4g} m/s^2 after unit conversion, "
                         f"expected about {GRAVITY_MPS2}{hint}", path)
-    w = np.linalg.norm(rec.gyr_rads, axis=1)
-    w_hi = float(np.quantile(w, 0.999))
+    w_hi = float(np.quantile(ck.row_norms(rec.gyr_rads), 0.999, overwrite_input=True))
     if w_hi > GYRO_MAX_RADS:
         hint = "; the values look like deg/s given as rad/s" if w_hi * np.pi / 180 <= GYRO_MAX_RADS else ""
         raise DataError(f"{nm['gyr']}: |gyro| reaches {w_hi:.4g} rad/s, beyond a 2000 deg/s gyro{hint}", path)
     if rec.mag_uT is not None:
-        m_med = float(np.median(np.linalg.norm(rec.mag_uT, axis=1)))
+        m_med = float(np.median(ck.row_norms(rec.mag_uT), overwrite_input=True))
         if mag_magnitude and not MAG_MEDIAN_RANGE[0] <= m_med <= MAG_MEDIAN_RANGE[1]:
             hint = ""
             for unit, f in (("gauss", 100.0), ("nT", 1e-3), ("mG", 0.1)):
@@ -304,19 +307,36 @@ def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotat
     from scipy.signal import butter, sosfiltfilt
 
     t = np.asarray(t_s, dtype=float)
-    fs = 1.0 / float(np.median(np.diff(t)))
-    m = np.asarray(mag_uT, dtype=float)
-    if fs > 4 * lp_hz and m.shape[0] > 30:
-        # zero-phase is fine here: this is an offline plausibility check, not an estimator
-        m = sosfiltfilt(butter(2, lp_hz, fs=fs, output="sos"), m, axis=0)
-    u = m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
-    s_mag = float(np.sum(np.linalg.norm(np.diff(u, axis=0), axis=1)))
+    fs = 1.0 / ck.median_step(t)
+    # Bounded memory, the numbers of the whole-array formulas (tests/test_io_chunked.py): the
+    # filter runs per column (sosfiltfilt filters each column on its own), u = m / |m| is made in
+    # place, and the per-step terms go block by block into one (N - 1,) array summed at once.
+    sos = butter(2, lp_hz, fs=fs, output="sos") if fs > 4 * lp_hz else None
+
+    def lowpassed(a, copy: bool):
+        a = np.asarray(a, dtype=float)
+        if sos is None or a.shape[0] <= 30:
+            return np.array(a, copy=True) if copy else a
+        out = np.empty(a.shape, dtype=float)
+        for j in range(a.shape[1]):
+            out[:, j] = sosfiltfilt(sos, a[:, j])
+        return out
+
+    u = lowpassed(mag_uT, copy=True)
+    for s in ck.row_blocks(u.shape[0]):
+        u[s] /= np.maximum(np.linalg.norm(u[s], axis=1, keepdims=True), 1e-12)
+    step = np.empty(max(u.shape[0] - 1, 0), dtype=float)
+    for s in ck.row_blocks(step.shape[0]):
+        step[s] = np.linalg.norm(u[s.start + 1:s.stop + 1] - u[s], axis=1)
+    s_mag = float(np.sum(step))
     if s_mag < min_rotation_rad:
         return None
-    w = np.asarray(gyr_rads, dtype=float)
-    if fs > 4 * lp_hz and w.shape[0] > 30:
-        w = sosfiltfilt(butter(2, lp_hz, fs=fs, output="sos"), w, axis=0)
-    s_gyr = float(np.sum(np.linalg.norm(np.cross(w[:-1], u[:-1]), axis=1) * np.diff(t)))
+    del step  # not held while the gyro is filtered
+    w = lowpassed(gyr_rads, copy=False)
+    step = np.empty(max(u.shape[0] - 1, 0), dtype=float)
+    for s in ck.row_blocks(step.shape[0]):
+        step[s] = np.linalg.norm(np.cross(w[s], u[s]), axis=1) * (t[s.start + 1:s.stop + 1] - t[s])
+    s_gyr = float(np.sum(step))
     return s_gyr / s_mag
 
 
@@ -351,7 +371,7 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
         if ch not in raw:
             raise DataError(f"missing channel {ch!r}: no column/dataset {names.get(ch, ch)!r}", p)
     if "time" in raw:
-        t = raw["time"] * unit_factor("time", units["time"], names["time"], p)
+        f_t = unit_factor("time", units["time"], names["time"], p)
     elif m.rate_hz > 0:
         t = np.arange(raw["acc"].shape[0]) / m.rate_hz
     else:
@@ -359,6 +379,11 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
     for ch, a in raw.items():
         # before the axes matrix mixes components (NaN * 0 is NaN) so the message names the column
         check_columns_finite(names[ch], a, p)
+    # the conversions block by block, in place where the loader's array is private, C-contiguous
+    # float64 (HDF5 reads): no full-size temporaries, and each raw array is dropped once converted
+    if "time" in raw:
+        a = raw.pop("time")
+        t = ck.scaled(a, f_t, out=_own(a))
     C_all = axes_matrix(m.axes, "axes", p)
     si: dict[str, np.ndarray] = {}
     axes: dict[str, np.ndarray] = {}
@@ -367,19 +392,28 @@ def read_generic(path, mapping: LogMapping | None = None, required: tuple[str, .
             continue
         spec: ChannelSpec = getattr(m, ch)
         f = unit_factor(ch, units[ch], names[ch], p)
-        v = raw[ch] * spec.scale
         if ch == "baro":
-            v = pressure_to_altitude(v * PRESSURE_UNITS[units[ch].lower()]) if np.isnan(f) else v * f
+            if np.isnan(f):
+                v = pressure_to_altitude(raw[ch] * spec.scale * PRESSURE_UNITS[units[ch].lower()])
+            else:
+                v = ck.scaled(raw[ch], spec.scale, f, out=_own(raw[ch]))
         else:
             C = axes_matrix(spec.axes, f"{ch}.axes", p) if spec.axes else C_all
-            v = (v * f) @ C.T
+            v = ck.scaled_rotated(raw[ch], spec.scale, f, C, out=_own(raw[ch]))
             axes[ch] = C
         si[ch] = v
-    rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        del raw[ch]
+    rate = 1.0 / ck.median_step(t) if t.size > 1 else 0.0
     rec = MargRecord(t_s=t, acc_mps2=si["acc"], gyr_rads=si["gyr"], mag_uT=si.get("mag"), rate_hz=rate,
                      baro_m=si.get("baro"), source=str(p))
     return check_marg(rec, p, names, check_units=m.check_units, max_gap_factor=m.max_gap_factor, limits=lim,
                       axes=axes)
+
+
+def _own(a: np.ndarray) -> np.ndarray | None:
+    """``a`` when a conversion may overwrite it (C-contiguous, writeable float64: a loader's fresh array), else None."""
+    ok = a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
+    return a if ok else None
 
 
 def loadtxt(*args, **kwargs) -> np.ndarray:
@@ -509,12 +543,14 @@ def _load_hdf5(p: Path, m: LogMapping):
                 continue
             names[ch] = ",".join(found)
             try:
-                arrs = [np.asarray(f[d][()], dtype=float) for d in found]
+                a = read_float64(f, found)
+                if a is None:  # not plain numbers in the shapes expected: the general path
+                    arrs = [np.asarray(f[d][()], dtype=float) for d in found]
             except (TypeError, ValueError, OSError, AttributeError, KeyError) as e:
                 raise DataError(f"{names[ch]}: unreadable dataset ({e})", p) from None
-            if len(arrs) == 1:
+            if a is None and len(arrs) == 1:
                 a = arrs[0]
-            else:
+            elif a is None:
                 if any(x.ndim != 1 for x in arrs):
                     raise DataError(f"{names[ch]}: component datasets must be 1-D", p)
                 a = np.column_stack(arrs)
@@ -535,3 +571,4 @@ def _load_hdf5(p: Path, m: LogMapping):
     for ch in DEFAULT_UNITS:
         units.setdefault(ch, getattr(m, ch).unit or DEFAULT_UNITS[ch])
     return raw, names, units
+

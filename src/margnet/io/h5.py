@@ -94,3 +94,30 @@ def require(group: h5py.Group, name: str, path: str | Path) -> h5py.Dataset:
     if name not in group:
         raise DataError(f"missing dataset '{group.name.rstrip('/')}/{name}'", path)
     return group[name]
+
+
+def read_float64(f: h5py.Group, found: list[str]) -> np.ndarray | None:
+    """The datasets ``found`` read straight into one float64 array (HDF5 converts), or None.
+
+    One dataset -> its shape; several equal-length 1-D ones -> their ``(N, k)`` column stack. Only
+    for float32/64 and integers of up to 32 bits (exact in float64, so the values are those of
+    ``np.asarray(ds[()], dtype=float)``); None for anything else (the caller's general path).
+    """
+    ds = [f[d] for d in found]
+    if not all(isinstance(d, h5py.Dataset) for d in ds):
+        return None
+    ok = all((d.dtype.kind == "f" and d.dtype.itemsize in (4, 8)) or (d.dtype.kind in "iu" and d.dtype.itemsize <= 4)
+             for d in ds)
+    shapes = {d.shape for d in ds}
+    if not ok or len(shapes) != 1 or not ds[0].shape or ds[0].size == 0:
+        return None
+    if len(ds) == 1:
+        out = np.empty(ds[0].shape, dtype=float)
+        ds[0].read_direct(out)
+        return out
+    if len(ds[0].shape) != 1:
+        return None
+    out = np.empty((ds[0].shape[0], len(ds)), dtype=float)
+    for j, d in enumerate(ds):
+        d.read_direct(out, dest_sel=np.s_[:, j])
+    return out

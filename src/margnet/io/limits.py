@@ -29,6 +29,7 @@ import numpy as np
 
 from margnet.core.errors import ConfigError, DataError
 from margnet.core.records import MargRecord
+from margnet.io.chunked import any_abs_above, any_outside
 
 #: standard gravity (m/s^2), the unit in which accelerometer full scales are specified
 STANDARD_G_MPS2 = 9.80665
@@ -113,12 +114,12 @@ def out_of_range(rec: MargRecord, limits: PlausibilityLimits) -> dict[str, np.nd
         if a is None:
             continue
         a = np.asarray(a, dtype=float)
+        # scanned block by block; the full-size mask only for a channel with an out-of-range sample
         if ch == "baro":
-            bad = (a < limits.baro_min_m) | (a > limits.baro_max_m)
-        else:
-            bad = np.abs(a) > getattr(limits, _ATTR[ch])
-        if bad.any():
-            out[ch] = bad
+            if any_outside(a, limits.baro_min_m, limits.baro_max_m):
+                out[ch] = (a < limits.baro_min_m) | (a > limits.baro_max_m)
+        elif any_abs_above(a, getattr(limits, _ATTR[ch])):
+            out[ch] = np.abs(a) > getattr(limits, _ATTR[ch])
     return out
 
 
