@@ -136,3 +136,14 @@ def test_compiled_adam_epoch_equals_torch_adam(rng, arch, h, n_in):
     adam.epoch(perm, 32, 0.005)
     assert adam.t == 8
     np.testing.assert_allclose(adam.flat().numpy(), x.detach().numpy(), rtol=1e-10, atol=1e-12)
+
+
+def test_vectorised_logistic_is_float32_accurate():
+    from margnet.nn.adam_cpu import _logsig_column
+
+    z = np.concatenate([np.linspace(-30, 30, 20001), [-200.0, -88.0, 88.0, 200.0, 0.0]]).astype(np.float32)
+    out = z.copy()
+    _logsig_column(out, np.float32(0.0), np.empty(z.size, np.float32), np.empty(z.size, np.int32), True)
+    ref = 1.0 / (1.0 + np.exp(-z.astype(np.float64)))
+    assert np.all(np.isfinite(out)) and out.min() >= 0.0 and out.max() <= 1.0
+    assert np.max(np.abs(out - ref) / np.maximum(ref, 1e-30)) < 2e-7
