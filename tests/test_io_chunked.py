@@ -195,6 +195,17 @@ def test_helpers_match_whole_array_formulas(rows):
     assert ck.first_above(t3, 0.02, rows) == (127, 2) and np.flatnonzero(dt > 0.02).tolist() == [127, 699]
 
 
+@pytest.mark.parametrize("rows", [1, 7, 64, 10**6])
+def test_sosfiltfilt_in_blocks_is_scipys(rows):
+    x = np.cumsum(np.random.default_rng(1).normal(size=(3000, 3)), axis=0)
+    for sos in (butter(2, 2.0, fs=200.0, output="sos"), butter(6, 0.1, output="sos")):
+        whole = sosfiltfilt(sos, x, axis=0)
+        for j in range(3):
+            assert ck.sosfiltfilt_1d(sos, x[:, j], rows).tobytes() == np.ascontiguousarray(whole[:, j]).tobytes()
+    with pytest.raises(ValueError, match="must be greater than padlen"):
+        ck.sosfiltfilt_1d(butter(2, 0.1, output="sos"), x[:9, 0], rows)
+
+
 @pytest.mark.parametrize("case", ["consistent", "deg_as_rad", "still", "short"])
 def test_rotation_ratio_is_the_whole_array_one(marg, small_blocks, case):
     gyr, mag, t = marg.gyr_rads, marg.mag_uT, marg.t_s

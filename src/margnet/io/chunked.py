@@ -105,3 +105,37 @@ def first_above(t: np.ndarray, limit: float, rows: int | None = None) -> tuple[i
 def median_step(t: np.ndarray) -> float:
     """``float(np.median(np.diff(t)))`` with one full-length temporary instead of two."""
     return float(np.median(np.diff(t), overwrite_input=True))
+
+
+def sosfiltfilt_1d(sos: np.ndarray, x: np.ndarray, rows: int | None = None) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(sos, x)`` of a 1-D ``x`` (odd padding, default length), block by block.
+
+    The forward pass runs block by block carrying the filter state (``sosfilt``'s ``zi`` / ``zf``:
+    the same recursion, sample by sample, as one call), the backward pass likewise over the reversed
+    forward output, in place: one full-length array (``len(x) + 2 * pad``) instead of scipy's three.
+    Returns a view into that array.
+    """
+    from scipy.signal import sosfilt, sosfilt_zi, sosfiltfilt
+
+    sos = np.atleast_2d(np.asarray(sos, dtype=float))
+    ntaps = 2 * sos.shape[0] + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    edge = 3 * ntaps
+    n = x.shape[0]
+    if x.ndim != 1 or x.dtype != np.float64 or n <= edge or sos.shape[1] != 6:
+        return sosfiltfilt(sos, x)  # scipy's own path (and errors)
+    left = 2 * x[0:1] - x[edge:0:-1]
+    right = 2 * x[-1:] - x[-2:-(edge + 2):-1]
+    zi = sosfilt_zi(sos)
+    y = np.empty(n + 2 * edge, dtype=float)
+    z = zi * left[0:1]
+    y[:edge], z = sosfilt(sos, left, zi=z)
+    for s in row_blocks(n, rows):
+        y[edge + s.start:edge + s.stop], z = sosfilt(sos, x[s], zi=z)
+    y[edge + n:], z = sosfilt(sos, right, zi=z)
+    z = zi * y[-1:]
+    size = y.shape[0]
+    for s in row_blocks(size, rows):
+        lo, hi = size - s.stop, size - s.start
+        r, z = sosfilt(sos, y[lo:hi][::-1], zi=z)
+        y[lo:hi] = r[::-1]
+    return y[edge:edge + n]

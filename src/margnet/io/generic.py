@@ -304,12 +304,13 @@ def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotat
     mix-up shows as a ratio near 57 or 1/57. Returns None when the field direction turns by
     less than ``min_rotation_rad`` in total (too little rotation to tell).
     """
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import butter
 
     t = np.asarray(t_s, dtype=float)
     fs = 1.0 / ck.median_step(t)
     # Bounded memory, the numbers of the whole-array formulas (tests/test_io_chunked.py): the
-    # filter runs per column (sosfiltfilt filters each column on its own), u = m / |m| is made in
+    # filter runs per column and block by block (sosfiltfilt filters each column on its own, with
+    # the state carried from block to block: ck.sosfiltfilt_1d), u = m / |m| is made in
     # place, and the per-step terms go block by block into one (N - 1,) array summed at once.
     sos = butter(2, lp_hz, fs=fs, output="sos") if fs > 4 * lp_hz else None
 
@@ -319,7 +320,7 @@ def gyro_mag_rotation_ratio(t_s, gyr_rads, mag_uT, lp_hz: float = 2.0, min_rotat
             return np.array(a, copy=True) if copy else a
         out = np.empty(a.shape, dtype=float)
         for j in range(a.shape[1]):
-            out[:, j] = sosfiltfilt(sos, a[:, j])
+            out[:, j] = ck.sosfiltfilt_1d(sos, a[:, j])
         return out
 
     u = lowpassed(mag_uT, copy=True)

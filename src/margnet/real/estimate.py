@@ -308,6 +308,10 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
     extra = ([f"{att}q"] if f"{att}q" not in toks else []) if att else (["EKFq"] if m.mag_uT is not None else [])
     label = f"log {Path(log).name}" if log is not None else f"record {rec.source or ''}".strip()
     arrs, dcfg, _ = model_channels(est, m, extra_tokens=extra, path=where, where=label)
+    # the outputs are at the NN rate: the raw-rate arrays are no longer needed, and are freed here
+    # when the caller handed the record over (estimate_log passes read_log's result directly)
+    source, plausibility, has_mag = rec.source, rec.meta.get("plausibility", {}), m.mag_uT is not None
+    del rec, m
     t = np.round(arrs["t_s"] - arrs["t_s"][0], 9)  # ns: no float noise such as 0.009999... in the CSV
     starts = None
     if st is not None:
@@ -334,13 +338,13 @@ def estimate_record(model, rec: MargRecord, cfg: EstimateConfig | None = None, s
     rest = detect_rest(arrs["Acc"], arrs["Gyr"], float(rate), cfg) if cfg.reset == "rest" and not starts else None
     vel, pos, win = integrate_windows(t, acc, rest=rest, starts=starts, p0=cfg.p0_m, v0=cfg.v0_mps)
     meta = {
-        "format": FORMAT, "log": str(log) if log is not None else rec.source, "log_index": index,
-        "source": rec.source, "model": str(est.path) if est.path is not None else "",
+        "format": FORMAT, "log": str(log) if log is not None else source, "log_index": index,
+        "source": source, "model": str(est.path) if est.path is not None else "",
         "spec": est.spec, "columns": ch.columns(est.spec), "rate_hz": float(rate), "attitude": att_name,
-        "has_mag": m.mag_uT is not None, "reset": "states" if starts else cfg.reset, "heading_rad": heading,
+        "has_mag": has_mag, "reset": "states" if starts else cfg.reset, "heading_rad": heading,
         "windows": int(win.max() + 1) if win.size else 0, "rest_fraction": float(np.mean(win < 0)),
         "config": to_dict(cfg), "dataset_config": {"source": dinfo["source"], "config": to_dict(dcfg)},
-        "prepare": pinfo, "plausibility": rec.meta.get("plausibility", {}),
+        "prepare": pinfo, "plausibility": plausibility,
         "duration_s": float(t[-1]), "samples": int(t.shape[0]),
         "wall_s": time.perf_counter() - t0,
     }
@@ -368,8 +372,10 @@ def estimate_log(log, model, cfg: EstimateConfig | None = None, mapping=None, st
     est = Estimator.load(model) if isinstance(model, (str, Path)) else model
     toks = model_tokens(est)
     need = ("acc", "gyr") + (("mag",) if _needs_mag(toks) else ()) + (("baro",) if "Baro" in toks else ())
-    rec = read_log(log, mapping, index=index, required=need)
-    return estimate_record(est, rec, cfg, states, log=log, index=index, t0=t0).to_dict()
+    # the record straight into estimate_record (no reference held here), which frees its raw-rate
+    # arrays once the NN-rate channels are made: they do not sit beside the network's working set
+    return estimate_record(est, read_log(log, mapping, index=index, required=need), cfg, states, log=log,
+                           index=index, t0=t0).to_dict()
 
 
 CSV_COLUMNS = ("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "vel_x_mps", "vel_y_mps", "vel_z_mps",
