@@ -131,11 +131,13 @@ def test_compiled_adam_epoch_equals_torch_adam(rng, arch, h, n_in):
             opt.zero_grad()
             (e * e).mean().backward()
             opt.step()
-    adam = _Adam(net, torch.as_tensor(net.get_flat()), 32, 0.01, (Ut, Tt, w))
-    adam.epoch(perm, 32, 0.01)
-    adam.epoch(perm, 32, 0.005)
-    assert adam.t == 8
-    np.testing.assert_allclose(adam.flat().numpy(), x.detach().numpy(), rtol=1e-10, atol=1e-12)
+    for compiled in (True, False):  # the numba epoch (CPU) and the torch-op steps (the CUDA path)
+        adam = _Adam(net, torch.as_tensor(net.get_flat()), 32, 0.01, (Ut, Tt, w))
+        adam.cpu = compiled
+        adam.epoch(perm, 32, 0.01)
+        adam.epoch(perm, 32, 0.005)
+        assert adam.t == 8
+        np.testing.assert_allclose(adam.flat().numpy(), x.detach().numpy(), rtol=1e-10, atol=1e-12)
 
 
 def test_vectorised_logistic_is_float32_accurate():
