@@ -21,11 +21,13 @@ Stages, each timed on its own (best of ``--repeat``), rates in raw log samples p
 * ``baseline``: the plain GRD filter alone (:func:`margnet.run_filter`) over the same raw samples
   at 1 kHz, so the chain's figure is relative to one filter's.
 
-Peak memory: the largest traced allocation (:mod:`tracemalloc`, numpy included) of one
-``estimate_record`` call on the record read, and the process's peak resident set size
-(``ru_maxrss``, everything this process held, the log itself and the timing runs included).
-``--cli`` also times the ``margnet estimate`` command in a subprocess (imports included) with its
-peak RSS.
+Peak memory: the largest traced allocation (:mod:`tracemalloc`, numpy included) of one ``read_log``,
+of one ``estimate_record`` call on the record read (above the record), and of one ``estimate_log``
+(what ``margnet estimate`` runs: the read, then the record handed over, its raw-rate arrays freed
+once decimated), and the process's peak resident set size (``ru_maxrss``, everything this process
+held, the log itself and the timing runs included). ``--cli`` also times the ``margnet estimate``
+command in a subprocess (imports included) with its peak RSS (``ru_maxrss`` of the child, as
+``/usr/bin/time -v`` reports it).
 
 Usage::
 
@@ -136,6 +138,7 @@ def main(argv=None) -> int:
     from margnet.filters import run_filter
     from margnet.io.logs import read_log
     from margnet.real.estimate import EstimateConfig, detect_rest, estimate_record, integrate_windows, write_outputs
+    from margnet.real.estimate import estimate_log as estimate_log_
     from margnet.real.estimator import Estimator
     from margnet.real.inputs import channel_matrix, model_channels, model_dataset_config, model_tokens
 
@@ -211,6 +214,10 @@ def main(argv=None) -> int:
     base = tracemalloc.get_traced_memory()[0]
     estimate_record(est, rec, cfg, log=log_path)
     peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
+    estimate_log_(log_path, est, cfg)
+    log_peak = tracemalloc.get_traced_memory()[1] - base
     tracemalloc.stop()
     raw_bytes = sum(a.nbytes for a in (rec.t_s, rec.acc_mps2, rec.gyr_rads, rec.mag_uT, rec.baro_m) if a is not None)
     out = {
@@ -221,7 +228,7 @@ def main(argv=None) -> int:
         "stages": {k: {"wall_s": w, "cpu_s": c, "samples_per_s_wall": n / w, "samples_per_s_cpu": n / c}
                    for k, (w, c) in st.items()},
         "memory": {"log_arrays_MB": raw_bytes / 1e6, "read_peak_traced_MB": read_peak / 1e6,
-                   "estimate_record_peak_traced_MB": peak / 1e6,
+                   "estimate_record_peak_traced_MB": peak / 1e6, "estimate_log_peak_traced_MB": log_peak / 1e6,
                    "process_peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3},
     }
     out["chain_cpu_over_GRD_cpu"] = st["estimate_record"][1] / st["baseline_GRD_1kHz"][1]
@@ -245,7 +252,8 @@ def main(argv=None) -> int:
               f"{v['samples_per_s_cpu'] / 1e6:>9.2f}")
     mem = out["memory"]
     print(f"memory: log arrays {mem['log_arrays_MB']:.0f} MB; peak traced: read {mem['read_peak_traced_MB']:.0f} MB, "
-          f"estimate_record {mem['estimate_record_peak_traced_MB']:.0f} MB above the record; process peak RSS "
+          f"estimate_record {mem['estimate_record_peak_traced_MB']:.0f} MB above the record, estimate_log (read "
+          f"included) {mem['estimate_log_peak_traced_MB']:.0f} MB; process peak RSS "
           f"{mem['process_peak_rss_MB']:.0f} MB")
     print(f"estimate_record takes {out['chain_cpu_over_GRD_cpu']:.2f}x the CPU time of the GRD filter alone at 1 kHz")
     if "cli" in out:
