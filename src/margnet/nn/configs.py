@@ -14,7 +14,8 @@ class LMConfig:
     """``trainlm`` parameters (MATLAB defaults) plus chunking and device.
 
     ``max_time_s`` (s, None = no limit) is MATLAB's ``time``; ``chunk`` is the number of
-    samples per Jacobian chunk (0 = 2048 on CPU, 16384 on CUDA); ``device`` is
+    samples per Jacobian chunk (0 = 4096 for the factored path, 2048 for the dense one on
+    the CPU, 16384 on CUDA); ``device`` is
     ``auto``/``cpu``/``cuda``. On CPU the ``J^T J`` products of large nets run in OpenBLAS
     ``dsyrk`` with its own threads (``OPENBLAS_NUM_THREADS``) while torch is kept to one
     thread: two spinning thread pools on the same cores slow ``dsyrk`` down (docs/nn.md).

@@ -74,9 +74,11 @@ class LMTrainer:
         # delays are embedded upstream, so a strided subset keeps every sample's history
         self.train = _Data(*(a[::k] for a in train), self.device)
         self.val = None if val is None else _Data(*val, self.device)
-        self.chunk = self.cfg.chunk or (16384 if self.device.type == "cuda" else 2048)
         K = net.n_out
         mode = self.cfg.jtj if self.cfg.jtj != "auto" else ("dense" if self.device.type == "cuda" else "factored")
+        # chunk sizes measured best on the paper-scale CFNN2H34 epoch (docs/nn.md): the factored
+        # path's GEMMs run over the samples, so a longer chunk is a longer inner dimension
+        self.chunk = self.cfg.chunk or (16384 if self.device.type == "cuda" else 4096 if mode == "factored" else 2048)
         if mode == "factored" and self.device.type != "cpu":
             raise ConfigError("lm: jtj 'factored' runs on the CPU only (use jtj 'dense' or 'auto' on CUDA)")
         self.factored = None
