@@ -79,6 +79,8 @@ def lm_epoch_time(data, device: str, epochs: int, **cfg) -> dict:
         torch.set_num_threads(1)
     try:
         perf = lm.perf(x, lm.train)
+        if lm.factored is not None:
+            lm.jejj(x)  # untimed: loads (or compiles) the numba kernels for this dtype
         for _ in range(epochs):
             t0 = time.perf_counter()
             perf, je, jj, _ = lm.jejj(x)

@@ -88,13 +88,22 @@ def _outer(a, c, out, sym):
         p = 0
         for i in range(n1):
             j0 = i if sym else 0
-            ai = a[b, 0, i]
-            for j in range(j0, n2):
-                out[b, p + j - j0] = ai * c[b, 0, j]
-            for k in range(1, K):
-                ai = a[b, k, i]
+            if K == 1:
+                a0 = a[b, 0, i]
                 for j in range(j0, n2):
-                    out[b, p + j - j0] += ai * c[b, k, j]
+                    out[b, p + j - j0] = a0 * c[b, 0, j]
+            elif K == 3:  # the three outputs in one pass (same order of the sum as below)
+                a0, a1, a2 = a[b, 0, i], a[b, 1, i], a[b, 2, i]
+                for j in range(j0, n2):
+                    out[b, p + j - j0] = a0 * c[b, 0, j] + a1 * c[b, 1, j] + a2 * c[b, 2, j]
+            else:
+                ai = a[b, 0, i]
+                for j in range(j0, n2):
+                    out[b, p + j - j0] = ai * c[b, 0, j]
+                for k in range(1, K):
+                    ai = a[b, k, i]
+                    for j in range(j0, n2):
+                        out[b, p + j - j0] += ai * c[b, k, j]
             p += n2 - j0
     return out
 
