@@ -264,13 +264,21 @@ def main() -> None:
             ep[f"{key}_s"] = e["s_per_epoch"]
             ep[f"{key}_jtj_s"] = e["s_jtj"]
             ep[f"{key}_jtj_multiply_adds"] = e["jtj_multiply_adds"]
-            peak = rate["sgemm_flops" if key == "fast" else "dgemm_flops"]
+            # the attainable rate around this path's timing: a shared VM's rate drifts (seen
+            # here: sgemm 94-172 GFLOP/s within one hour), so the GEMM is timed again after it
+            # and the better of the two is the reference
+            after = machine_rate()
+            name = "sgemm_flops" if key == "fast" else "dgemm_flops"
+            peak = max(rate[name], after[name])
+            ep[f"{key}_gemm_flops"] = peak
+            rate = after
             frac = 2 * e["jtj_multiply_adds"] / e["s_jtj"] / peak
             ep[f"{key}_fraction_of_gemm"] = frac
             ep.update(samples=e["samples"], parameters=e["parameters"], epochs_timed=e["epochs_timed"])
             print(f"LM epoch [{key}] CFNN2H34 ({e['parameters']} parameters), {e['samples']} samples, {e['device']}: "
                   f"{e['s_per_epoch']:.2f} s/epoch (J^T J {e['s_jtj']:.2f} s, {e['jtj_multiply_adds'] / 1e12:.2f} T "
-                  f"multiply-adds = {frac:.0%} of this run's {'s' if key == 'fast' else 'd'}gemm rate)", flush=True)
+                  f"multiply-adds = {frac:.0%} of the {'s' if key == 'fast' else 'd'}gemm rate around it, "
+                  f"{peak / 1e9:.0f} GFLOP/s)", flush=True)
         ep["speedup"] = ep["float64_s"] / ep["fast_s"]
         print(f"LM epoch: fast path {ep['speedup']:.1f}x faster than the float64 reference", flush=True)
         if args.lm_quality_epochs > 0:
