@@ -227,6 +227,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--device", default="auto", help="LM device: auto, cpu, cuda")
     ap.add_argument("--lm-epochs-timed", type=int, default=2)
+    ap.add_argument("--gemm-size", type=int, default=3000, help="n of the n^3 GEMMs timed as the machine's rate")
     ap.add_argument("--lm-quality-epochs", type=int, default=5,
                     help="epochs of full LM on the float64 and the fast path, compared (0 = skip)")
     ap.add_argument("--lm-max-time", type=float, default=900.0, help="time cap of the LM reference run, s")
@@ -250,7 +251,7 @@ def main() -> None:
     if "epoch" not in skip:
         import torch
 
-        rate = machine_rate()
+        rate = machine_rate(args.gemm_size)
         ep = {"machine": rate}
         paths = {"float64": ("cpu", {"jtj": "dense"}),  # the reference: full Jacobian, dsyrk, float64
                  "factored64": ("cpu", {"jtj": "factored", "jtj_dtype": "float64"}),
@@ -258,7 +259,7 @@ def main() -> None:
         if torch.cuda.is_available():
             paths["cuda"] = ("cuda", {"jtj": "dense"})
         print(f"machine: dgemm {rate['dgemm_flops'] / 1e9:.0f} GFLOP/s, sgemm {rate['sgemm_flops'] / 1e9:.0f} GFLOP/s "
-              "(3000^3, best of 3, this run)", flush=True)
+              f"({args.gemm_size}^3, best of 3, this run)", flush=True)
         for key, (dev, cfg) in paths.items():
             e = lm_epoch_time(data, dev, args.lm_epochs_timed, **cfg)
             ep[f"{key}_s"] = e["s_per_epoch"]
@@ -267,7 +268,7 @@ def main() -> None:
             # the attainable rate around this path's timing: a shared VM's rate drifts (seen
             # here: sgemm 94-172 GFLOP/s within one hour), so the GEMM is timed again after it
             # and the better of the two is the reference
-            after = machine_rate()
+            after = machine_rate(args.gemm_size)
             name = "sgemm_flops" if key == "fast" else "dgemm_flops"
             peak = max(rate[name], after[name])
             ep[f"{key}_gemm_flops"] = peak

@@ -13,7 +13,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_nn.py"
 def test_bench_nn_epoch_json(tmp_path):
     out = tmp_path / "bench.json"
     subprocess.run([sys.executable, str(BENCH), "--scenarios", "6", "--skip", "lm,fast,inference",
-                    "--lm-epochs-timed", "1", "--lm-quality-epochs", "1", "--json", str(out)],
+                    "--lm-epochs-timed", "1", "--lm-quality-epochs", "1", "--gemm-size", "800", "--json", str(out)],
                    check=True, capture_output=True, text=True, timeout=600)
     ep = json.loads(out.read_text())["epoch"]
     for key in ("float64_s", "fast_s", "factored64_s"):
