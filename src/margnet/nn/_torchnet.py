@@ -73,6 +73,27 @@ def forward(arch: Architecture, P: dict[str, torch.Tensor], U: torch.Tensor, kee
     return (y, acts) if keep else y
 
 
+def hidden_deltas(arch: Architecture, P: dict[str, torch.Tensor], acts: dict[int, torch.Tensor],
+                  out_weight: torch.Tensor) -> dict[int, torch.Tensor]:
+    """``delta[m][b, k, i] = d(w_k y_k[b]) / d(net input of neuron i of hidden layer m)``.
+
+    Back-propagation of the weighted outputs; the output layer's own ``delta`` is
+    ``w_k [k = i]`` (linear), applied here as ``w_k LW{L}_m[k, :]``.
+    """
+    n_layers = len(arch.hidden) + 1
+    delta: dict[int, torch.Tensor] = {}
+    for m in range(n_layers - 1, 0, -1):
+        g = None
+        for j in range(m + 1, n_layers + 1):
+            if m in layer_sources(arch, j)[1]:
+                W = P[f"LW{j}_{m}"]
+                c = (out_weight[:, None] * W).unsqueeze(0) if j == n_layers else delta[j] @ W
+                g = c if g is None else g + c
+        a = acts[m]
+        delta[m] = g * (a * (1.0 - a)).unsqueeze(1)
+    return delta
+
+
 def jacobian(arch: Architecture, P: dict[str, torch.Tensor], shapes: dict[str, tuple[int, ...]],
              U: torch.Tensor, out_weight: torch.Tensor, J: torch.Tensor | None = None):
     """Outputs and the Jacobian of the *weighted* outputs w.r.t. every parameter.
@@ -92,16 +113,8 @@ def jacobian(arch: Architecture, P: dict[str, torch.Tensor], shapes: dict[str, t
     y, acts = forward(arch, P, U, keep=True)
     B, K = y.shape
     n_params = sum(int(np.prod(s)) for s in shapes.values())
-    # delta[m][b, k, i] = d(w_k y_k[b]) / d(net input of neuron i of layer m)
-    delta = {n_layers: torch.diag_embed(out_weight).expand(B, K, K)}
-    for m in range(n_layers - 1, 0, -1):
-        g = None
-        for j in range(m + 1, n_layers + 1):
-            if m in layer_sources(arch, j)[1]:
-                c = delta[j] @ P[f"LW{j}_{m}"]
-                g = c if g is None else g + c
-        a = acts[m]
-        delta[m] = g * (a * (1.0 - a)).unsqueeze(1)
+    delta = hidden_deltas(arch, P, acts, out_weight)
+    delta[n_layers] = torch.diag_embed(out_weight).expand(B, K, K)
     if J is None or J.shape[0] < B:
         J = torch.empty((B, K, n_params), dtype=U.dtype, device=U.device)
     J = J[:B]

@@ -34,7 +34,9 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+import torch
 
+from margnet.nn import _torchnet as tn
 from margnet.nn.models import Architecture, layer_sources
 
 
@@ -114,11 +116,6 @@ def _product(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     return A.T @ C if A.shape[1] >= C.shape[1] else (C.T @ A).T
 
 
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    # logsig(z) = (1 + tanh(z / 2)) / 2: no overflow warning for large |z|, SIMD tanh
-    return 0.5 + 0.5 * np.tanh(0.5 * z)
-
-
 def _tri_map(n: int) -> np.ndarray:
     """``(n, n)`` index of the pair ``(min(i, j), max(i, j))`` in ``np.triu_indices(n)`` order."""
     i, j = np.triu_indices(n)
@@ -174,42 +171,18 @@ class FactoredJTJ:
     # -- per chunk -------------------------------------------------------------------------
 
     def _forward(self, P: dict[str, np.ndarray], U: np.ndarray):
-        """Hidden activations, outputs and the per-layer sources of one chunk."""
-        acts: dict[int, np.ndarray] = {}
-        y = None
-        for m in range(1, self.L + 1):
-            has_in, prev = layer_sources(self.arch, m)
-            z = np.broadcast_to(P[f"b{m}"], (U.shape[0], P[f"b{m}"].shape[0])).copy()
-            if has_in:
-                z += U @ P[f"IW{m}"].T
-            for l in prev:
-                z += acts[l] @ P[f"LW{m}_{l}"].T
-            if m < self.L:
-                acts[m] = _sigmoid(z)
-            else:
-                y = z
+        """Outputs, hidden-layer deltas and per-layer sources of one chunk (numpy views of the
+        torch forward / back-propagation the dense Jacobian uses)."""
+        Pt = {k: torch.from_numpy(v) for k, v in P.items()}
+        Ut = torch.from_numpy(np.ascontiguousarray(U))
+        y, acts = tn.forward(self.arch, Pt, Ut, keep=True)
+        delta = tn.hidden_deltas(self.arch, Pt, acts, torch.from_numpy(self.w))
         ones = np.ones((U.shape[0], 1))
         src = {}
         for m, lay in self.layers.items():
-            parts = [U if s == "u" else ones if s == "1" else acts[int(s[1:])] for s in lay.sources]
+            parts = [U if s == "u" else ones if s == "1" else acts[int(s[1:])].numpy() for s in lay.sources]
             src[m] = np.concatenate(parts, axis=1)
-        return acts, y, src
-
-    def _deltas(self, P, acts) -> dict[int, np.ndarray]:
-        """``delta[m][b, k, i]`` of the hidden layers (output layer: ``w_k [k = i]``, implicit)."""
-        L, w = self.L, self.w
-        delta: dict[int, np.ndarray] = {}
-        for m in range(L - 1, 0, -1):
-            g = None
-            for j in range(m + 1, L + 1):
-                if m not in layer_sources(self.arch, j)[1]:
-                    continue
-                W = P[f"LW{j}_{m}"]
-                c = (w[:, None] * W)[None, :, :] if j == L else delta[j] @ W  # (1|B, K, S_m)
-                g = c if g is None else g + c
-            a = acts[m]
-            delta[m] = g * (a * (1.0 - a))[:, None, :]
-        return delta
+        return y.numpy(), {m: d.numpy() for m, d in delta.items()}, {m: a.numpy() for m, a in acts.items()}, src
 
     def start(self, P: dict[str, np.ndarray]) -> dict:
         """Empty float64 accumulators and the constant factors of the last hidden layer at ``P``."""
@@ -223,10 +196,9 @@ class FactoredJTJ:
 
     def chunk(self, P: dict[str, np.ndarray], U: np.ndarray, T: np.ndarray, acc: dict) -> None:
         """Add one chunk's contributions to ``acc`` (from :meth:`start` at the same ``P``)."""
-        acts, y, src = self._forward(P, U)
+        y, delta, acts, src = self._forward(P, U)
         e = (T - y) * self.w  # (B, K) errors in target units
         acc["sse"] += float(np.einsum("bk,bk->", e, e))
-        delta = self._deltas(P, acts)
         dt, L, h, w = self.dtype, self.L, self.h, self.w
         B = U.shape[0]
         # J^T e: sum_b (sum_k delta[b,k,i] e[b,k]) s[b,j]
