@@ -61,7 +61,7 @@ def _lm_problem(data, device: str, **cfg):
     U, T = s_in.apply(X), s_out.apply(Y)
     net = Network(architecture("cfnn2", 34), U.shape[1], 3)
     initialize(net, np.stack([U.min(0), U.max(0)], 1), 0)
-    return LMTrainer(net, s_out.gain, (U, T), None, LMConfig(device=device, **cfg)), net
+    return LMTrainer(net, s_out.gain, (U, T), None, LMConfig(device=device, **cfg)), net, (s_in, s_out)
 
 
 def lm_epoch_time(data, device: str, epochs: int, **cfg) -> dict:
@@ -71,7 +71,7 @@ def lm_epoch_time(data, device: str, epochs: int, **cfg) -> dict:
     """
     import torch
 
-    lm, net = _lm_problem(data, device, **cfg)
+    lm, net, _ = _lm_problem(data, device, **cfg)
     x = torch.as_tensor(net.get_flat(), device=lm.device)
     mu, times, jj_times = 1e-3, [], []
     threads = torch.get_num_threads()
@@ -122,31 +122,21 @@ def machine_rate(n: int = 3000) -> dict:
 def lm_quality(data, epochs: int) -> dict:
     """The same LM epochs on the dense float64 path and the fast path: steps, MSE, test r(A)."""
     from margnet.nn import Estimator
-    from margnet.nn.lm import train_lm
 
     out = {"epochs": epochs}
+    Xt, Yt, seg = data["test"]
     for key, cfg in (("float64", {"jtj": "dense"}), ("fast", {"jtj": "factored", "jtj_dtype": "float32"})):
-        lm, net = _lm_problem(data, "cpu", **cfg)
+        lm, net, (s_in, s_out) = _lm_problem(data, "cpu", epochs=epochs, **cfg)
         t0 = time.perf_counter()
-        res = train_lm(net, 1.0 / lm.w.numpy(), (lm.train.U.numpy(), lm.train.T.numpy()), None,
-                       lm.cfg.__class__(**{**lm.cfg.__dict__, "epochs": epochs}))
+        res = lm.run()
         wall = time.perf_counter() - t0
-        out[key] = {"perf": [h["perf"] for h in res.history], "mu": [h["mu"] for h in res.history],
-                    "wall_s": wall, "flat": res.flat}
+        net.set_flat(res.flat)
+        perf = [h["perf"] for h in res.history]
+        out[key] = {"perf": perf, "mu": [h["mu"] for h in res.history], "wall_s": wall, "final_perf": perf[-1],
+                    "test_r": r_all(Yt, Estimator(net, s_in, s_out).predict(Xt, seg))}
     ref, fast = out["float64"], out["fast"]
     out["same_accepted_steps"] = ref["mu"] == fast["mu"]
     out["max_rel_perf_diff"] = float(np.max(np.abs(np.array(fast["perf"]) - ref["perf"]) / np.array(ref["perf"])))
-    # test r(A) of both after the same epochs, through the same scalers
-    from margnet.nn import MinMax, Network, architecture
-
-    X, Y, _ = data["train"]
-    s_in, s_out = MinMax.fit(X), MinMax.fit(Y, remove_constant=False)
-    Xt, Yt, seg = data["test"]
-    for key in ("float64", "fast"):
-        net = Network(architecture("cfnn2", 34), s_in.n_kept, 3)
-        net.set_flat(out[key].pop("flat"))
-        out[key]["test_r"] = r_all(Yt, Estimator(net, s_in, s_out).predict(Xt, seg))
-        out[key]["final_perf"] = out[key]["perf"][-1]
     return out
 
 

@@ -42,7 +42,7 @@ class LineProgress:
         now = self.clock()
         tid = len(self.tasks)
         self.tasks[tid] = {"description": description, "total": total, "completed": completed,
-                           "info": fields.get("info", ""), "start": now, "last": now, "printed": False}
+                           "info": fields.get("info", ""), "start": now, "last": now, "ended": False}
         return tid
 
     def update(self, task_id: int, advance: float = 0, completed=None, total=None, **fields) -> None:
@@ -54,7 +54,7 @@ class LineProgress:
             t["info"] = fields["info"]
         now = self.clock()
         done = t["total"] is not None and t["completed"] >= t["total"]
-        if now - t["last"] >= self.every_s or (done and now - t["start"] >= self.every_s and not t.get("ended")):
+        if now - t["last"] >= self.every_s or (done and now - t["start"] >= self.every_s and not t["ended"]):
             self._line(t, now)
             t["ended"] = done
 
@@ -67,7 +67,7 @@ class LineProgress:
         info = f" {t['info']}" if t["info"] else ""
         print(f"{t['description']}: {t['completed']:g}/{total}{info} ({el // 60}m{el % 60:02d}s)",
               file=self.stream or sys.stderr, flush=True)
-        t["last"], t["printed"] = now, True
+        t["last"] = now
 
 
 @contextlib.contextmanager

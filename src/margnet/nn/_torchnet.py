@@ -217,10 +217,7 @@ class StackedNet:
         B = U.shape[0]
         S, dS = S[:B], dS[:B]
         S[:, : self.n_in] = U
-        key = (theta.data_ptr(), grad.data_ptr())
-        if getattr(self, "_key", None) != key:  # views are cached: a step reuses the same vectors
-            self._key, self._views = key, (self.views(theta), self.views(grad))
-        P, G = self._views
+        P, G = self.views(theta), self.views(grad)
         y = None
         for (lo, hi, d0, d1, *_), (W, b) in zip(self.layers, P, strict=True):
             z = torch.addmm(b, S[:, lo:hi], W)

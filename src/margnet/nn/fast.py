@@ -79,9 +79,9 @@ class _Adam:
             self.np = tuple(t.numpy() for t in (self.theta, self.grad, self.m, self.v, self.U, self.T))
             self.w2 = (w * w).numpy()
             self.table = adam_cpu.layer_table(self.sn)
-        else:
-            self.S = torch.empty((batch, self.sn.width), dtype=x.dtype, device=x.device)
-            self.dS = torch.empty_like(self.S)
+        # work buffers of the torch-op steps (the CUDA path; tests run it on the CPU too)
+        self.S = torch.empty((batch, self.sn.width), dtype=x.dtype, device=x.device)
+        self.dS = torch.empty_like(self.S)
         self.t = 0
 
     def epoch(self, perm: torch.Tensor, batch: int, lr: float) -> None:
@@ -99,9 +99,6 @@ class _Adam:
     def step(self, U: torch.Tensor, T: torch.Tensor, w: torch.Tensor, lr: float, b1: float = 0.9,
              b2: float = 0.999, eps: float = 1e-8) -> None:
         """One mini-batch step with torch operations (the CUDA path; also a reference in tests)."""
-        if not hasattr(self, "S"):
-            self.S = torch.empty((U.shape[0], self.sn.width), dtype=U.dtype, device=U.device)
-            self.dS = torch.empty_like(self.S)
         self.sn.loss_grad(self.theta, self.grad, U, T, w, self.S, self.dS)
         self.t += 1
         self.m.lerp_(self.grad, 1 - b1)
