@@ -477,3 +477,24 @@ def test_a_swallowed_termination_still_never_publishes(tmp_path):
     with atomic_path(out) as tmp:  # no termination recorded: published as usual
         tmp.write_bytes(b"done")
     assert out.read_bytes() == b"done"
+
+
+def test_a_signal_swallowed_by_a_gc_callback_prints_no_traceback(capsys):
+    # SIGTERM can land inside a weakref / GC callback, whose exception Python reports through
+    # sys.unraisablehook (a traceback on stderr) instead of raising: the CLI records it and aborts
+    # later, so the hook stays silent for it and hands anything else on
+    import types
+
+    from margnet.cli import _terminate_as_interrupt
+    from margnet.core.provenance import Terminated
+
+    seen = []
+    prev, sys.unraisablehook = sys.unraisablehook, seen.append
+    try:
+        with _terminate_as_interrupt():
+            sys.unraisablehook(types.SimpleNamespace(exc_value=Terminated(15)))
+            other = types.SimpleNamespace(exc_value=ValueError("x"))
+            sys.unraisablehook(other)
+        assert seen == [other] and sys.unraisablehook == seen.append
+    finally:
+        sys.unraisablehook = prev

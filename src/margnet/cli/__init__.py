@@ -121,15 +121,23 @@ def _terminate_as_interrupt():
         note_termination(signum)
         raise Terminated(signum)
 
+    def unraisable(u):
+        # the signal landed in a GC / weakref callback, whose exception Python cannot raise: it is
+        # recorded (note_termination) and re-raised below, so do not print it as a traceback
+        if not isinstance(u.exc_value, Terminated):
+            prev_hook(u)
+
     old = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
         if signal.getsignal(sig) is not signal.SIG_IGN:
             old[sig] = signal.signal(sig, handler)
+    prev_hook, sys.unraisablehook = sys.unraisablehook, unraisable
     try:
         yield
         raise_if_terminated()  # the signal's exception was swallowed (a GC callback): still abort
     finally:
         note_termination(None)
+        sys.unraisablehook = prev_hook
         for sig, h in old.items():
             signal.signal(sig, h)
 
